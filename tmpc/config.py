@@ -1,0 +1,216 @@
+"""Settings and typed configs: dataclasses filled from YAML files and the CLI.
+
+* :func:`data_dir` — the one setting that locates the reference data
+  (environment variable ``TMPC_DATA_DIR``, default ``../shared/data`` beside
+  the repository).
+* :func:`from_dict` — build a config dataclass from a mapping, rejecting
+  unknown fields and values of the wrong type with a clear message.
+* :func:`apply_overrides` — ``dataclasses.replace`` with the same checks, for
+  ``key=value`` overrides on the command line.
+* :func:`load_yaml` / :func:`to_dict` — the YAML side.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import types
+import typing
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+from tmpc.errors import ConfigError, DataNotFoundError
+
+__all__ = [
+    "DATA_DIR_ENV",
+    "REPO_ROOT",
+    "apply_overrides",
+    "data_dir",
+    "from_dict",
+    "load_yaml",
+    "parse_override",
+    "reference_file",
+    "to_dict",
+]
+
+#: Environment variable naming the reference-data directory.
+DATA_DIR_ENV = "TMPC_DATA_DIR"
+#: The repository root (the folder holding ``pyproject.toml``) for a source checkout.
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+T = TypeVar("T")
+
+
+def data_dir() -> Path:
+    """The reference-data directory: ``$TMPC_DATA_DIR`` or ``<repo>/../shared/data``."""
+    configured = os.environ.get(DATA_DIR_ENV)
+    return Path(configured).expanduser() if configured else REPO_ROOT.parent / "shared" / "data"
+
+
+def reference_file(*parts: str, directory: Path | str | None = None) -> Path:
+    """Path of a reference-data file, or :class:`DataNotFoundError` saying where to put it."""
+    root = Path(directory) if directory is not None else data_dir()
+    path = root.joinpath(*parts)
+    if not path.exists():
+        raise DataNotFoundError(
+            f"reference data file {path} not found. tmpc reads reference data from "
+            f"${DATA_DIR_ENV} (now {os.environ.get(DATA_DIR_ENV, 'unset')}), default "
+            f"{REPO_ROOT.parent / 'shared' / 'data'}; put the files there (see each "
+            "PROVENANCE.md for their origin) or point the variable at them"
+        )
+    return path
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """A config dataclass as plain data (paths and tuples become str and lists)."""
+
+    def plain(value: Any) -> Any:
+        if dataclasses.is_dataclass(value) and not isinstance(value, type):
+            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, Path):
+            return str(value)
+        if isinstance(value, tuple | list):
+            return [plain(v) for v in value]
+        if isinstance(value, dict):
+            return {str(k): plain(v) for k, v in value.items()}
+        if hasattr(value, "tolist"):
+            return value.tolist()
+        return value
+
+    return typing.cast(dict[str, Any], plain(config))
+
+
+def from_dict(cls: type[T], values: Mapping[str, Any], *, where: str = "") -> T:
+    """Build the dataclass ``cls`` from ``values``, checking names and types."""
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    label = where or cls.__name__
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{label}: unknown field(s) {', '.join(unknown)}; known fields: {', '.join(fields)}"
+        )
+    hints = typing.get_type_hints(cls)
+    converted = {
+        name: _convert(value, hints[name], f"{label}.{name}") for name, value in values.items()
+    }
+    try:
+        return cls(**converted)
+    except (TypeError, ValueError) as error:
+        if isinstance(error, ConfigError):
+            raise
+        raise ConfigError(f"{label}: {error}") from error
+
+
+def apply_overrides(config: T, overrides: Mapping[str, Any], *, where: str = "") -> T:
+    """A copy of the dataclass ``config`` with ``overrides`` applied and checked."""
+    values = {
+        f.name: getattr(config, f.name)
+        for f in dataclasses.fields(config)  # type: ignore[arg-type]
+        if f.init
+    }
+    unknown = sorted(set(overrides) - set(values))
+    if unknown:
+        raise ConfigError(
+            f"{where or type(config).__name__}: unknown override(s) {', '.join(unknown)}; "
+            f"known fields: {', '.join(values)}"
+        )
+    values.update(overrides)
+    return from_dict(type(config), values, where=where)
+
+
+def load_yaml(path: Path | str) -> dict[str, Any]:
+    """Read a YAML mapping, or a clear error."""
+    import yaml
+
+    path = Path(path)
+    if not path.exists():
+        raise DataNotFoundError(f"config file {path} not found")
+    try:
+        content = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path} is not valid YAML: {error}") from error
+    if not isinstance(content, dict):
+        raise ConfigError(f"{path} must hold a mapping at top level, not {type(content).__name__}")
+    return content
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"horizon=20"`` → ``("horizon", 20)``; the value is read as YAML."""
+    import yaml
+
+    key, sep, raw = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError(f"override {text!r} must read key=value, e.g. horizon=20")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as error:
+        raise ConfigError(f"override {text!r}: cannot read the value: {error}") from error
+    return key.strip(), value
+
+
+def _convert(value: Any, hint: Any, label: str) -> Any:
+    """Check ``value`` against the type ``hint``, converting the lossless cases."""
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if hint is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in (a for a in args if a is not type(None)):
+            try:
+                return _convert(value, arg, label)
+            except ConfigError as error:
+                errors.append(str(error))
+        raise ConfigError(errors[0] if errors else f"{label}: bad value {value!r}")
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{label} must be a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{label}[{i}]") for i, v in enumerate(value))
+        if len(args) != len(value):
+            raise ConfigError(f"{label} must have {len(args)} entries, got {len(value)}")
+        return tuple(_convert(v, a, f"{label}[{i}]") for i, (v, a) in enumerate(zip(args, value, strict=True)))
+    if origin is list:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{label} must be a list, got {value!r}")
+        return [_convert(v, args[0], f"{label}[{i}]") for i, v in enumerate(value)]
+    if origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(f"{label} must be one of {', '.join(map(repr, args))}, got {value!r}")
+        return value
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{label} must be a mapping, got {value!r}")
+        return dict(value)
+    if dataclasses.is_dataclass(hint) and isinstance(hint, type):
+        if isinstance(value, hint):
+            return value
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{label} must be a mapping of {hint.__name__} fields")
+        return from_dict(hint, value, where=label)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{label} must be a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{label} must be an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{label} must be true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{label} must be a string, got {value!r}")
+        return value
+    if hint is Path:
+        if not isinstance(value, str | Path):
+            raise ConfigError(f"{label} must be a path, got {value!r}")
+        return Path(value)
+    return value

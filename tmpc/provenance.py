@@ -1,0 +1,90 @@
+"""What every output folder records: config, git commit, versions, machine.
+
+:func:`run_info` gathers it; :func:`write_run_info` writes ``run.json`` into a
+results, dataset or model folder.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import subprocess
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from tmpc.config import REPO_ROOT, to_dict
+
+__all__ = ["PACKAGES", "cpu_model", "git_commit", "package_versions", "run_info", "write_run_info"]
+
+#: Distributions whose versions every run records.
+PACKAGES = (
+    "tmpc", "numpy", "scipy", "torch", "qpsolvers", "daqp", "highspy", "ecos", "cvxopt",
+    "piqp", "proxsuite", "cmeel-qpoases", "cvxpy", "scikit-learn", "pandas", "casadi",
+)
+
+
+def cpu_model() -> str:
+    """The CPU model name (``/proc/cpuinfo``), or what ``platform`` knows."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def git_commit() -> str:
+    """The repository's HEAD commit (with ``-dirty`` when the tree has changes)."""
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
+            check=True, timeout=10,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
+            capture_output=True, text=True, check=True, timeout=10,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return commit + ("-dirty" if dirty else "")
+
+
+def package_versions() -> dict[str, str]:
+    """Installed versions of :data:`PACKAGES` (``"missing"`` when absent)."""
+    versions = {}
+    for name in PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "missing"
+    return versions
+
+
+def run_info(config: Any = None, **extra: Any) -> dict[str, Any]:
+    """Config, commit, versions, CPU, cores, Python and date of this run."""
+    info: dict[str, Any] = {
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "git_commit": git_commit(),
+        "cpu": cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "packages": package_versions(),
+    }
+    if config is not None:
+        info["config"] = to_dict(config) if not isinstance(config, dict) else config
+    info.update(extra)
+    return info
+
+
+def write_run_info(folder: Path | str, config: Any = None, **extra: Any) -> Path:
+    """Write :func:`run_info` as ``folder/run.json``; returns the path."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "run.json"
+    path.write_text(json.dumps(run_info(config, **extra), indent=2, default=str) + "\n")
+    return path

@@ -1,0 +1,191 @@
+"""What every robot provides: its parametric QP, samplers, layout and simulator.
+
+A :class:`Robot` wraps one MPC problem of the paper. ``robot.qp`` is the
+:class:`~tmpc.qp.ParametricQP` whose parameter θ the datasets sample and the
+models read; ``robot.layout`` says what each entry of θ is (and how entries
+group into transformer tokens); ``robot.simulate`` closes the loop on the
+robot's own dynamics (nonlinear where it has them).
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tmpc.errors import ConfigError, InvalidParameterError
+from tmpc.qp import ParametricQP
+
+__all__ = ["ClosedLoop", "Controller", "ParameterLayout", "Robot"]
+
+FloatArray = NDArray[np.float64]
+
+#: A controller maps θ to the optimal decision vector z of ``robot.qp``.
+Controller = Callable[[FloatArray], FloatArray]
+
+
+@dataclass(frozen=True)
+class ParameterLayout:
+    """The meaning of each entry of θ.
+
+    Attributes
+    ----------
+    names:
+        One name per entry of θ, e.g. ``"x0[3]"`` or ``"target_velocity"``.
+    groups:
+        Named contiguous slices of θ: at least ``"initial_state"``; usually
+        ``"reference"`` too.
+    tokens:
+        A partition of θ's indices into tokens for attention models: each
+        token is ``(name, indices)``, e.g. one token per joint ``(q_j, v_j)``
+        for Atlas, one per physical quantity for the Crazyflie.
+    """
+
+    names: tuple[str, ...]
+    groups: dict[str, slice]
+    tokens: tuple[tuple[str, tuple[int, ...]], ...]
+
+    def __post_init__(self) -> None:
+        covered = sorted(i for _, indices in self.tokens for i in indices)
+        if covered != list(range(len(self.names))):
+            raise ConfigError("ParameterLayout.tokens must partition the indices of θ")
+        if "initial_state" not in self.groups:
+            raise ConfigError("ParameterLayout.groups needs an 'initial_state' slice")
+
+    @property
+    def size(self) -> int:
+        """Dimension of θ."""
+        return len(self.names)
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """A closed-loop run of a controller on a robot's dynamics.
+
+    Attributes
+    ----------
+    states:
+        ``(steps + 1, n_sim)`` simulated states (the simulator's own
+        coordinates, e.g. the Crazyflie's 13-state quaternion model).
+    inputs:
+        ``(steps, nu)`` inputs applied (absolute, e.g. motor commands).
+    thetas:
+        ``(steps, d)`` the MPC parameter at each step.
+    decisions:
+        ``(steps, n)`` the decision vectors the controller returned.
+    solve_times:
+        ``(steps,)`` seconds the controller took per step (wall clock).
+    sampling_period:
+        Seconds between steps.
+    """
+
+    states: FloatArray
+    inputs: FloatArray
+    thetas: FloatArray
+    decisions: FloatArray
+    solve_times: FloatArray
+    sampling_period: float
+
+    @property
+    def times(self) -> FloatArray:
+        """``(steps + 1,)`` time stamps in seconds."""
+        return np.arange(self.states.shape[0]) * self.sampling_period
+
+
+class Robot(ABC):
+    """Base class of the paper's three robots (see :mod:`tmpc.robots`).
+
+    Subclasses set :attr:`name`, :attr:`config`, :attr:`qp`, :attr:`layout`
+    and implement the abstract methods.
+    """
+
+    name: str
+    config: Any
+    qp: ParametricQP
+    layout: ParameterLayout
+
+    @property
+    def n_params(self) -> int:
+        """Dimension of θ."""
+        return self.qp.n_params
+
+    @abstractmethod
+    def sample(self, n: int, seed: int) -> FloatArray:
+        """``(n, d)`` parameters drawn from the documented default distribution."""
+
+    @abstractmethod
+    def theta(self, state: ArrayLike, reference: ArrayLike | None = None) -> FloatArray:
+        """θ for a simulator state (and a reference; the default one when omitted)."""
+
+    @abstractmethod
+    def first_input(self, z: ArrayLike, theta: ArrayLike) -> FloatArray:
+        """The absolute input applied to the robot from the decision vector ``z``."""
+
+    @abstractmethod
+    def step(self, state: ArrayLike, u: ArrayLike) -> FloatArray:
+        """The simulator state one sampling period later under input ``u``."""
+
+    @abstractmethod
+    def initial_states(self, n: int, seed: int) -> FloatArray:
+        """``(n, n_sim)`` simulator states to start closed loops from."""
+
+    @property
+    @abstractmethod
+    def sampling_period(self) -> float:
+        """Seconds between MPC steps."""
+
+    def simulate(
+        self,
+        x0: ArrayLike,
+        controller: Controller,
+        steps: int,
+        reference: ArrayLike | None = None,
+    ) -> ClosedLoop:
+        """Run ``controller`` in closed loop for ``steps`` steps from ``x0``."""
+        if steps <= 0:
+            raise InvalidParameterError(f"steps must be positive, got {steps}")
+        state = np.asarray(x0, dtype=float).copy()
+        states, inputs, thetas, decisions, times = [state], [], [], [], []
+        for _ in range(steps):
+            theta = self.theta(state, reference)
+            start = time.perf_counter()
+            z = np.asarray(controller(theta), dtype=float)
+            times.append(time.perf_counter() - start)
+            u = self.first_input(z, theta)
+            state = self.step(state, u)
+            if not np.all(np.isfinite(state)):
+                raise InvalidParameterError(
+                    f"{self.name}: the simulated state diverged to NaN/inf; the controller "
+                    "returned an input the dynamics cannot integrate"
+                )
+            states.append(state)
+            inputs.append(u)
+            thetas.append(theta)
+            decisions.append(z)
+        return ClosedLoop(
+            np.array(states), np.array(inputs), np.array(thetas), np.array(decisions),
+            np.array(times), self.sampling_period,
+        )
+
+    def sample_closed_loop(
+        self, n: int, seed: int, controller: Controller, episode_steps: int = 50
+    ) -> FloatArray:
+        """``(n, d)`` parameters visited by ``controller`` from random initial states.
+
+        Episodes of ``episode_steps`` start from :meth:`initial_states`; their θ
+        are concatenated and the first ``n`` returned: the distribution an MPC
+        meets in use.
+        """
+        if n <= 0:
+            raise InvalidParameterError(f"n must be positive, got {n}")
+        episodes = -(-n // episode_steps)
+        thetas = [
+            self.simulate(x0, controller, episode_steps).thetas
+            for x0 in self.initial_states(episodes, seed)
+        ]
+        return np.concatenate(thetas)[:n]

@@ -1,0 +1,157 @@
+"""One call to the paper's seven QP solvers, with certified answers.
+
+>>> from tmpc.solvers import solve
+>>> solution = solve(qp, "daqp")            # doctest: +SKIP
+>>> solution.x, solution.y, solution.certificate.optimal  # doctest: +SKIP
+
+``solve`` validates the warm start, calls the adapter, then checks the KKT
+conditions of the answer with :func:`tmpc.qp.certify` at the solver's
+tolerance (:data:`CERTIFY_TOLERANCES`). A status flag alone is never trusted.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from tmpc.certificate import PROFILES, Tolerances, certify
+from tmpc.errors import (
+    InfeasibleProblemError,
+    SolverFailedError,
+    UnboundedProblemError,
+)
+from tmpc.qp import QP
+from tmpc.solvers.base import (
+    STATUS_INFEASIBLE,
+    STATUS_OPTIMAL,
+    STATUS_UNBOUNDED,
+    STATUS_UNCERTIFIED,
+    Solution,
+    SolverAdapter,
+    WarmStart,
+    get_adapter,
+    registered,
+)
+
+__all__ = [
+    "CERTIFY_TOLERANCES",
+    "EXTRA_SOLVERS",
+    "SOLVERS",
+    "Solution",
+    "SolverAdapter",
+    "WarmStart",
+    "available_solvers",
+    "get_adapter",
+    "solve",
+]
+
+#: The seven solvers of the paper, in its order.
+SOLVERS: tuple[str, ...] = ("cvxopt", "daqp", "ecos", "highs", "piqp", "proxqp", "qpoases")
+#: Further backends, installed by the ``extras`` extra.
+EXTRA_SOLVERS: tuple[str, ...] = ("osqp", "clarabel", "quadprog")
+
+#: Tolerances at which each solver's answers are certified by default: what
+#: the backend reaches reliably with tmpc's default settings (see the
+#: conformance tests and ``tmpc bench solvers``).
+CERTIFY_TOLERANCES: dict[str, Tolerances] = {name: PROFILES["default"] for name in SOLVERS}
+
+
+_ADAPTER_MODULES = tuple(f"tmpc.solvers.{name}_" for name in SOLVERS + EXTRA_SOLVERS)
+_loaded = False
+
+
+def _load_adapters() -> None:
+    # Importing an adapter module registers it; the backends themselves are
+    # imported lazily inside each adapter, so a missing backend costs nothing.
+    global _loaded
+    if not _loaded:
+        for module in _ADAPTER_MODULES:
+            importlib.import_module(module)
+        _loaded = True
+
+
+def available_solvers() -> list[str]:
+    """Names of the registered solvers whose backend is installed."""
+    _load_adapters()
+    return [name for name, cls in registered().items() if cls.available()]
+
+
+def solve(
+    qp: QP,
+    solver: str,
+    warm_start: WarmStart | None = None,
+    settings: dict[str, Any] | None = None,
+    *,
+    tolerances: Tolerances | str | None = None,
+    check: bool = True,
+) -> Solution:
+    """Solve ``qp`` with ``solver`` and certify the answer.
+
+    Parameters
+    ----------
+    qp:
+        The problem.
+    solver:
+        One of :data:`SOLVERS` (or :data:`EXTRA_SOLVERS`).
+    warm_start:
+        Primal/dual guess and/or initial working set; each backend uses what it
+        can, and ``Solution.warm_start_used`` says whether it did.
+    settings:
+        Backend settings overriding the adapter's defaults.
+    tolerances:
+        Certification tolerances; the solver's entry of
+        :data:`CERTIFY_TOLERANCES` when omitted.
+    check:
+        When true (default), raise :class:`~tmpc.errors.InfeasibleProblemError`,
+        :class:`~tmpc.errors.UnboundedProblemError` or
+        :class:`~tmpc.errors.SolverFailedError` instead of returning a
+        solution that is not certified optimal. When false, the returned
+        solution's ``status`` and ``certificate`` say what happened.
+    """
+    _load_adapters()
+    adapter = get_adapter(solver)
+    if warm_start is not None:
+        warm_start.check(qp)
+    merged = {**adapter.default_settings, **(settings or {})}
+    solution = adapter.solve(qp, warm_start, merged)
+    if solution.status == STATUS_OPTIMAL and solution.x is not None:
+        if tolerances is None:
+            tolerances = CERTIFY_TOLERANCES.get(solver, PROFILES["default"])
+        try:
+            solution.certificate = certify(qp, solution.x, solution.y, tolerances, y_eq=solution.y_eq)
+        except ValueError as error:  # NaN in the answer, wrong dual shape
+            solution.status = STATUS_UNCERTIFIED
+            solution.raw_status = f"{solution.raw_status}; {error}"
+        else:
+            if not solution.certificate.optimal:
+                solution.status = STATUS_UNCERTIFIED
+    if check:
+        raise_for_status(solution, qp)
+    return solution
+
+
+def raise_for_status(solution: Solution, qp: QP) -> None:
+    """Raise the matching tmpc error unless ``solution`` is certified optimal."""
+    if solution.optimal:
+        return
+    where = f"{solution.solver} on a QP with n={qp.n}, m={qp.m}, p={qp.p}"
+    if solution.status == STATUS_INFEASIBLE:
+        raise InfeasibleProblemError(
+            f"{where}: the problem is infeasible ({solution.raw_status}); check the constraint "
+            "limits and the parameter θ (e.g. an initial state outside the state box)"
+        )
+    if solution.status == STATUS_UNBOUNDED:
+        raise UnboundedProblemError(
+            f"{where}: the objective is unbounded below ({solution.raw_status}); P is singular "
+            "along a direction the constraints do not limit: add a cost or a bound"
+        )
+    if solution.status == STATUS_UNCERTIFIED and solution.certificate is not None:
+        reasons = "; ".join(solution.certificate.failures())
+        raise SolverFailedError(
+            f"{where}: the answer failed certification ({reasons}); try a tighter solver "
+            "setting, another solver, or a looser tolerance profile"
+        )
+    raise SolverFailedError(
+        f"{where}: no optimal answer (status {solution.status!r}, backend said "
+        f"{solution.raw_status!r}); try another solver or raise its iteration limit"
+    )
