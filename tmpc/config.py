@@ -174,7 +174,10 @@ def _convert(value: Any, hint: Any, label: str) -> Any:
             return tuple(_convert(v, args[0], f"{label}[{i}]") for i, v in enumerate(value))
         if len(args) != len(value):
             raise ConfigError(f"{label} must have {len(args)} entries, got {len(value)}")
-        return tuple(_convert(v, a, f"{label}[{i}]") for i, (v, a) in enumerate(zip(args, value, strict=True)))
+        return tuple(
+            _convert(v, a, f"{label}[{i}]")
+            for i, (a, v) in enumerate(zip(args, value, strict=True))
+        )
     if origin is list:
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{label} must be a list, got {value!r}")

@@ -21,8 +21,22 @@ __all__ = ["PACKAGES", "cpu_model", "git_commit", "package_versions", "run_info"
 
 #: Distributions whose versions every run records.
 PACKAGES = (
-    "tmpc", "numpy", "scipy", "torch", "qpsolvers", "daqp", "highspy", "ecos", "cvxopt",
-    "piqp", "proxsuite", "cmeel-qpoases", "cvxpy", "scikit-learn", "pandas", "casadi",
+    "tmpc",
+    "numpy",
+    "scipy",
+    "torch",
+    "qpsolvers",
+    "daqp",
+    "highspy",
+    "ecos",
+    "cvxopt",
+    "piqp",
+    "proxsuite",
+    "cmeel-qpoases",
+    "cvxpy",
+    "scikit-learn",
+    "pandas",
+    "casadi",
 )
 
 
@@ -41,12 +55,20 @@ def git_commit() -> str:
     """The repository's HEAD commit (with ``-dirty`` when the tree has changes)."""
     try:
         commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
-            check=True, timeout=10,
+            ["git", "rev-parse", "HEAD"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO_ROOT,
-            capture_output=True, text=True, check=True, timeout=10,
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=REPO_ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
         ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"

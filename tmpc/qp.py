@@ -110,9 +110,7 @@ class RowMetadata:
         old_pair = self.pair[rows]
         new_pair = np.where(old_pair >= 0, position[np.maximum(old_pair, 0)], -1)
         side = np.where(new_pair >= 0, self.side[rows], 0)
-        return RowMetadata(
-            self.stage[rows], tuple(self.quantity[i] for i in rows), side, new_pair
-        )
+        return RowMetadata(self.stage[rows], tuple(self.quantity[i] for i in rows), side, new_pair)
 
     def label(self, row: int) -> str:
         """Human-readable name of one row, e.g. ``"u[2] upper @k=3"``."""
@@ -163,7 +161,7 @@ def check_convex(P: FloatArray, name: str = "P") -> None:
             )
 
 
-def _as_matrix(value: ArrayLike, name: str, shape: tuple[int | None, int | None]) -> FloatArray:
+def _as_matrix(value: ArrayLike | None, name: str, shape: tuple[int | None, ...]) -> FloatArray:
     try:
         array = np.array(value, dtype=float)  # always a copy: QPs do not alias user data
     except (TypeError, ValueError) as error:
@@ -313,7 +311,9 @@ def _row_index(keep: ArrayLike, m: int) -> IntArray:
         return np.flatnonzero(keep)
     index = keep.astype(np.int64).ravel()
     if index.size and (index.min() < 0 or index.max() >= m):
-        raise InvalidProblemError(f"row indices must lie in [0, {m}), got {index.min()}..{index.max()}")
+        raise InvalidProblemError(
+            f"row indices must lie in [0, {m}), got {index.min()}..{index.max()}"
+        )
     return index
 
 
@@ -381,9 +381,7 @@ class ParametricQP:
             A = _as_matrix(self.A, "A", (None, n))
             p = A.shape[0]
             values["A"] = A
-            values["b0"] = _as_matrix(
-                np.zeros(p) if self.b0 is None else self.b0, "b0", (p,)
-            )
+            values["b0"] = _as_matrix(np.zeros(p) if self.b0 is None else self.b0, "b0", (p,))
             values["b_theta"] = _as_matrix(
                 np.zeros((p, d)) if self.b_theta is None else self.b_theta, "b_theta", (p, d)
             )
@@ -433,9 +431,7 @@ class ParametricQP:
             )
         return array
 
-    def linear_terms(
-        self, theta: ArrayLike
-    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    def linear_terms(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """``(q, h, b)`` for θ of shape ``(d,)`` or, vectorised, ``(k, d)``."""
         theta = self.check_theta(theta)
         q = self.q0 + theta @ self.q_theta.T

@@ -58,10 +58,14 @@ def load_problem_arrays(path_or_problem: Any) -> Arrays:
             raise DataNotFoundError(f"problem file {path} not found")
         with np.load(path, allow_pickle=True) as archive:
             raw = {key: archive[key] for key in archive.files}
-        values = {k: (None if v.dtype == object and v.shape == () and v.item() is None else v)
-                  for k, v in raw.items()}
+        values = {
+            k: (None if v.dtype == object and v.shape == () and v.item() is None else v)
+            for k, v in raw.items()
+        }
     else:  # a qpsolvers.Problem or anything with the same attributes
-        values = {k: getattr(path_or_problem, k, None) for k in "P q G h A b lb ub".split()}
+        values = {
+            k: getattr(path_or_problem, k, None) for k in ["P", "q", "G", "h", "A", "b", "lb", "ub"]
+        }
     try:
         P = _dense(values["P"])
         q = np.asarray(values["q"], dtype=float)

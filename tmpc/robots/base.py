@@ -94,7 +94,7 @@ class ClosedLoop:
     @property
     def times(self) -> FloatArray:
         """``(steps + 1,)`` time stamps in seconds."""
-        return np.arange(self.states.shape[0]) * self.sampling_period
+        return np.arange(self.states.shape[0], dtype=np.float64) * self.sampling_period
 
 
 class Robot(ABC):
@@ -168,8 +168,12 @@ class Robot(ABC):
             thetas.append(theta)
             decisions.append(z)
         return ClosedLoop(
-            np.array(states), np.array(inputs), np.array(thetas), np.array(decisions),
-            np.array(times), self.sampling_period,
+            np.array(states),
+            np.array(inputs),
+            np.array(thetas),
+            np.array(decisions),
+            np.array(times),
+            self.sampling_period,
         )
 
     def sample_closed_loop(

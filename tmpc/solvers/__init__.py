@@ -118,7 +118,9 @@ def solve(
         if tolerances is None:
             tolerances = CERTIFY_TOLERANCES.get(solver, PROFILES["default"])
         try:
-            solution.certificate = certify(qp, solution.x, solution.y, tolerances, y_eq=solution.y_eq)
+            solution.certificate = certify(
+                qp, solution.x, solution.y, tolerances, y_eq=solution.y_eq
+            )
         except ValueError as error:  # NaN in the answer, wrong dual shape
             solution.status = STATUS_UNCERTIFIED
             solution.raw_status = f"{solution.raw_status}; {error}"
