@@ -1,0 +1,98 @@
+"""``results/speedups.csv``: the sweep summarised per (robot, solver), beside the paper.
+
+A pure function of ``results/sweep.csv``. Speedups are ratios of means over
+the test instances, as the paper's figures are:
+
+* ``speedup_<method> = mean(full.time) / mean(<method>.time)`` for the
+  end-to-end methods (``full_warm``, ``tmpc``, ``oracle``, ``kkt``), where
+  ``full.time`` includes building the QP for θ, as ``tmpc`` does;
+* ``speedup_tmpc_paper = mean(full.t_solve) / mean(tmpc_paper.time)``: the
+  paper's accounting, solver time only on both sides (no QP building, no
+  inference, no verification).
+
+``alpha`` is the fraction of instances whose first reduced solve was accepted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from tmpc import paper
+
+__all__ = ["format_table", "speedup_table"]
+
+END_TO_END = ("full_warm", "tmpc", "oracle", "kkt")
+
+
+def speedup_table(sweep: pd.DataFrame) -> pd.DataFrame:
+    """One row per (robot, solver) with mean/median times, α, speedups and the paper's."""
+    rows = []
+    for (robot, solver), block in sweep.groupby(["robot", "solver"], sort=False):
+        by_method = {method: frame for method, frame in block.groupby("method")}
+        full = by_method.get("full")
+        if full is None:
+            continue
+        row: dict[str, object] = {"robot": robot, "solver": solver, "n": len(full)}
+        for method, frame in by_method.items():
+            row[f"mean_{method}"] = frame["time"].mean()
+            row[f"median_{method}"] = frame["time"].median()
+            row[f"failures_{method}"] = int((~frame["certified"].astype(bool)).sum())
+        row["mean_full_solver_only"] = full["t_solve"].mean()
+        for method in END_TO_END:
+            if method in by_method:
+                row[f"speedup_{method}"] = full["time"].mean() / by_method[method]["time"].mean()
+        if "tmpc_paper" in by_method:
+            row["speedup_tmpc_paper"] = (
+                full["t_solve"].mean() / by_method["tmpc_paper"]["time"].mean()
+            )
+        tmpc = by_method.get("tmpc")
+        if tmpc is not None:
+            row["alpha"] = float((tmpc["path"] == "reduced").mean())
+            row["reduction"] = float(1.0 - (tmpc["rows_predicted"] / tmpc["m"]).mean())
+            row["tmpc_over_oracle"] = (
+                by_method["oracle"]["time"].mean() / tmpc["time"].mean()
+                if "oracle" in by_method
+                else np.nan
+            )
+        reference = paper.TIMES.get(str(robot), {}).get(str(solver))
+        if reference is not None:
+            row["paper_mean_full"], row["paper_mean_tmpc"] = reference
+            row["paper_speedup"] = reference[0] / reference[1]
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def format_table(table: pd.DataFrame) -> str:
+    """The speedup table as aligned text (times in ms)."""
+    columns = [
+        ("robot", "robot", "{}"),
+        ("solver", "solver", "{}"),
+        ("mean_full", "full ms", "{:.3f}"),
+        ("mean_tmpc", "tmpc ms", "{:.3f}"),
+        ("mean_oracle", "oracle ms", "{:.3f}"),
+        ("alpha", "alpha", "{:.3f}"),
+        ("speedup_tmpc_paper", "x paper-formula", "{:.2f}"),
+        ("paper_speedup", "x paper", "{:.2f}"),
+        ("speedup_tmpc", "x end-to-end", "{:.2f}"),
+        ("speedup_oracle", "x oracle", "{:.2f}"),
+        ("speedup_kkt", "x kkt", "{:.2f}"),
+    ]
+    present = [c for c in columns if c[0] in table.columns]
+    header = [title for _, title, _ in present]
+    body = []
+    for _, record in table.iterrows():
+        cells = []
+        for key, _, fmt in present:
+            value = record[key]
+            scale = 1e3 if key.startswith("mean_") else 1.0
+            cells.append(
+                "-" if pd.isna(value) else fmt.format(value * scale if scale != 1 else value)
+            )
+        body.append(cells)
+    widths = [
+        max(len(h), *(len(r[i]) for r in body)) if body else len(h) for i, h in enumerate(header)
+    ]
+    lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True))]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) for r in body]
+    return "\n".join(lines)

@@ -1,0 +1,52 @@
+"""Shared timing discipline of the benchmarks.
+
+* :func:`single_thread` pins BLAS (threadpoolctl) and PyTorch to one thread, so
+  that solvers and models are compared on equal footing and the numbers do not
+  depend on what else the machine runs on its other core.
+* :func:`median_time` repeats a call and returns the median wall time
+  (``time.perf_counter``) and the last result.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import TypeVar
+
+__all__ = ["median_time", "single_thread"]
+
+T = TypeVar("T")
+
+
+@contextmanager
+def single_thread() -> Iterator[None]:
+    """BLAS and PyTorch limited to one thread inside the block."""
+    from threadpoolctl import threadpool_limits
+
+    torch_threads = None
+    try:
+        import torch
+
+        torch_threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+    except ImportError:
+        torch = None  # type: ignore[assignment]
+    try:
+        with threadpool_limits(limits=1):
+            yield
+    finally:
+        if torch is not None and torch_threads is not None:
+            torch.set_num_threads(torch_threads)
+
+
+def median_time(call: Callable[[], T], repeats: int) -> tuple[float, T]:
+    """``(median seconds over `repeats` calls, result of the last call)``."""
+    times = []
+    result: T
+    for _ in range(max(repeats, 1)):
+        start = time.perf_counter()
+        result = call()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), result

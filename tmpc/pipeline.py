@@ -1,0 +1,452 @@
+r"""The TransformerMPC execution loop: predict → reduce → solve → verify → repair → full.
+
+For one parameter θ of a :class:`~tmpc.qp.ParametricQP`:
+
+1. **Predict** (:class:`~tmpc.models.predictor.Predictor`): a probability
+   :math:`p_i` that row *i* is active, and a warm start :math:`\hat z`.
+2. **Reduce**: keep the rows with :math:`p_i \ge` the predictor's threshold
+   (chosen on validation data for coverage). The reduced QP keeps them as
+   *inequalities*: it is a relaxation of the full QP, and by the paper's
+   Lemma 1 it has the same optimum whenever the kept rows cover the optimal
+   active set.
+3. **Solve** the reduced QP with the chosen backend, passing :math:`\hat z`
+   to backends that consume a primal start and the rows with
+   :math:`p_i \ge 0.5` as the initial working set to DAQP and qpOASES.
+4. **Verify** against *every* original row. The check is a certificate, not a
+   heuristic: with the reduced duals extended by zeros on the removed rows,
+   :func:`~tmpc.qp.certify` checks primal feasibility, stationarity, dual
+   sign, complementarity and the duality gap of the **original** QP. A
+   relaxation's optimum that is feasible for the original problem is its
+   optimum, so the certificate holds exactly when the reduction was harmless.
+5. **Repair**: rows the reduced solution violates are added back and the
+   reduced QP re-solved, warm-started, for a bounded number of rounds.
+6. **Full**: otherwise the full QP is solved. Every returned answer carries a
+   certificate of the original QP; if even the full solve cannot be
+   certified, :class:`~tmpc.errors.SolverFailedError` is raised — an
+   uncertified answer is never returned.
+
+The analytic variant (paper Section III-D) replaces step 3 by the KKT solve of
+the predicted active rows as equalities (:mod:`tmpc.analytic`), accepted only
+when the certificate of step 4 holds (all rows feasible, multipliers
+non-negative); otherwise it continues with steps 3, 5 and 6.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tmpc.certificate import PROFILES, Certificate, Tolerances, certify
+from tmpc.errors import ConfigError, SolverFailedError
+from tmpc.models.predictor import Predictor
+from tmpc.qp import QP, ParametricQP
+from tmpc.solvers import Solution, WarmStart, get_adapter
+from tmpc.solvers import solve as solve_qp
+
+__all__ = ["PATHS", "PipelineConfig", "Result", "Timing", "TransformerMPC"]
+
+#: How an answer was obtained: the first reduced solve, after repair rounds,
+#: by the full QP, or by the analytic KKT path.
+PATHS = ("reduced", "repaired", "full", "analytic")
+WORKING_SET_THRESHOLD = 0.5
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Settings of the execution loop.
+
+    Attributes
+    ----------
+    solver:
+        Backend for the reduced and the full QP (one of ``tmpc.solvers.SOLVERS``
+        or an installed extra).
+    max_repair_rounds:
+        Re-solves with violated rows added back before falling back to the full QP.
+    use_warm_start:
+        Pass the predicted z to backends that consume a primal start.
+    use_working_set:
+        Pass rows with probability >= 0.5 as initial working set (DAQP, qpOASES).
+    analytic:
+        Try the analytic KKT path (paper Section III-D) first.
+    kkt_cache_size:
+        Factorisations of distinct active sets kept by the analytic path.
+    tolerances:
+        Name of the certification profile (``tmpc.certificate.PROFILES``).
+    settings:
+        Backend settings passed to the adapter (overriding its defaults).
+    """
+
+    solver: str = "daqp"
+    max_repair_rounds: int = 2
+    use_warm_start: bool = True
+    use_working_set: bool = True
+    analytic: bool = False
+    kkt_cache_size: int = 512
+    tolerances: str = "default"
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.max_repair_rounds < 0:
+            raise ConfigError(f"max_repair_rounds must be >= 0, got {self.max_repair_rounds}")
+        if self.kkt_cache_size < 0:
+            raise ConfigError(f"kkt_cache_size must be >= 0, got {self.kkt_cache_size}")
+        if self.tolerances not in PROFILES:
+            raise ConfigError(
+                f"tolerances must be one of {', '.join(PROFILES)}, got {self.tolerances!r}"
+            )
+
+
+@dataclass
+class Timing:
+    """Seconds spent in each stage of one :meth:`TransformerMPC.solve` call.
+
+    Attributes
+    ----------
+    inference:
+        The predictor's forward pass.
+    build:
+        Instantiating the QP for θ and extracting the reduced QP.
+    solve:
+        The first reduced solve (adapter setup + backend), or the analytic solve.
+    verify:
+        Certifying the first reduced answer against the original QP.
+    repair:
+        Repair rounds: building, solving and certifying the enlarged QPs.
+    full:
+        The fallback full solve and its certificate.
+    """
+
+    inference: float = 0.0
+    build: float = 0.0
+    solve: float = 0.0
+    verify: float = 0.0
+    repair: float = 0.0
+    full: float = 0.0
+
+    @property
+    def total(self) -> float:
+        """End-to-end seconds (the sum of the stages)."""
+        return self.inference + self.build + self.solve + self.verify + self.repair + self.full
+
+
+@dataclass
+class Result:
+    """A certified answer of :meth:`TransformerMPC.solve`.
+
+    Attributes
+    ----------
+    x:
+        ``(n,)`` optimal decision vector of the original QP.
+    y:
+        ``(m,)`` inequality duals in the original row order (zero on removed rows).
+    y_eq:
+        ``(p,)`` equality duals, or ``None``.
+    path:
+        One of :data:`PATHS`.
+    kept:
+        ``(m,)`` rows of the last reduced QP (all rows for the full path).
+    predicted:
+        ``(m,)`` rows the predictor kept.
+    rounds:
+        Repair rounds performed.
+    iterations:
+        Backend iterations, summed over the solves.
+    timing:
+        The per-stage :class:`Timing`.
+    certificate:
+        Certificate of ``(x, y, y_eq)`` for the original QP (always optimal).
+    reduced_solve_time:
+        Adapter time of the first reduced solve alone (the paper's t_RMPC).
+    """
+
+    x: FloatArray
+    y: FloatArray
+    y_eq: FloatArray | None
+    path: str
+    kept: BoolArray
+    predicted: BoolArray
+    rounds: int
+    iterations: int
+    timing: Timing
+    certificate: Certificate
+    reduced_solve_time: float = 0.0
+
+    @property
+    def rows_kept(self) -> int:
+        """Number of rows of the first reduced QP."""
+        return int(self.predicted.sum())
+
+
+class TransformerMPC:
+    """Predict → reduce → solve → verify → repair → full, certified (see the module docstring).
+
+    Parameters
+    ----------
+    qp:
+        The robot's parametric QP.
+    predictor:
+        Active-row probabilities and warm start from θ.
+    solver:
+        Backend name (shortcut for ``PipelineConfig(solver=...)``).
+    config:
+        Further settings; ``solver`` overrides ``config.solver`` when both are given.
+    """
+
+    def __init__(
+        self,
+        qp: ParametricQP,
+        predictor: Predictor,
+        solver: str | None = None,
+        config: PipelineConfig | None = None,
+    ) -> None:
+        config = config or PipelineConfig()
+        if solver is not None and solver != config.solver:
+            config = PipelineConfig(**{**config.__dict__, "solver": solver})
+        if predictor.n_rows != qp.m or predictor.n_params != qp.n_params:
+            raise ConfigError(
+                f"predictor {predictor.name!r} expects θ of size {predictor.n_params} and "
+                f"{predictor.n_rows} rows, but the QP {qp.name!r} has θ of size "
+                f"{qp.n_params} and {qp.m} rows: it was trained for another robot or config"
+            )
+        self.qp = qp
+        self.predictor = predictor
+        self.config = config
+        self.adapter = get_adapter(config.solver)
+        self.tolerances: Tolerances = PROFILES[config.tolerances]
+        self._settings = {**self.adapter.default_settings, **config.settings}
+        self._analytic = None
+        if config.analytic:
+            from tmpc.analytic import AnalyticSolver
+
+            self._analytic = AnalyticSolver(qp, cache_size=config.kkt_cache_size)
+
+    @classmethod
+    def load(cls, model_dir: Path | str, solver: str = "daqp", **config: Any) -> TransformerMPC:
+        """A pipeline for the robot and predictors trained in ``model_dir``.
+
+        ``model_dir`` is a ``tmpc train --out`` folder (holding the
+        ``transformer`` and, if trained, ``warmstart`` checkpoints); the robot
+        is rebuilt from the checkpoint's robot name and config.
+        """
+        from tmpc.models import load_pipeline_parts
+
+        robot, predictor = load_pipeline_parts(model_dir)
+        return cls(robot.qp, predictor, config=PipelineConfig(solver=solver, **config))
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def solve(self, theta: ArrayLike) -> Result:
+        """The certified optimum of the original QP at θ (see the module docstring)."""
+        timing = Timing()
+        start = time.perf_counter()
+        probabilities, warm_x = self.predictor.predict(theta)
+        predicted = probabilities >= self.predictor.threshold
+        timing.inference = time.perf_counter() - start
+
+        start = time.perf_counter()
+        qp = self.qp.instantiate(theta)
+        timing.build = time.perf_counter() - start
+
+        if self._analytic is not None:
+            result = self._try_analytic(qp, probabilities, predicted, timing)
+            if result is not None:
+                return result
+        return self._solve_reduced(qp, probabilities, predicted, warm_x, timing)
+
+    def solve_full(self, theta: ArrayLike) -> Solution:
+        """The plain full solve with the configured backend (certified), for comparison."""
+        return solve_qp(
+            self.qp.instantiate(theta),
+            self.config.solver,
+            settings=self.config.settings,
+            tolerances=self.tolerances,
+        )
+
+    def _solve_reduced(
+        self,
+        qp: QP,
+        probabilities: FloatArray,
+        predicted: BoolArray,
+        warm_x: FloatArray | None,
+        timing: Timing,
+    ) -> Result:
+        start = time.perf_counter()
+        kept = predicted.copy()
+        likely = probabilities >= WORKING_SET_THRESHOLD
+        solution = self._solve_rows(qp, kept, likely, warm_x)
+        timing.solve += time.perf_counter() - start
+        reduced_time = solution.total_time
+        iterations = max(solution.iterations, 0)
+
+        start = time.perf_counter()
+        certificate, violated = self._verify(qp, kept, solution)
+        timing.verify += time.perf_counter() - start
+        rounds = 0
+        start = time.perf_counter()
+        while (
+            certificate is None and violated is not None and rounds < self.config.max_repair_rounds
+        ):
+            rounds += 1
+            assert solution.x is not None
+            kept |= violated
+            guess = violated | (certificate_active(qp, solution.x, self.tolerances) & kept)
+            solution = self._solve_rows(qp, kept, guess, solution.x)
+            iterations += max(solution.iterations, 0)
+            certificate, violated = self._verify(qp, kept, solution)
+        timing.repair = time.perf_counter() - start
+        if certificate is not None:
+            assert solution.x is not None
+            return Result(
+                x=solution.x,
+                y=_expand(solution.y, kept, qp.m),
+                y_eq=solution.y_eq,
+                path="reduced" if rounds == 0 else "repaired",
+                kept=kept,
+                predicted=predicted,
+                rounds=rounds,
+                iterations=iterations,
+                timing=timing,
+                certificate=certificate,
+                reduced_solve_time=reduced_time,
+            )
+        return self._solve_full(qp, predicted, warm_x, rounds, iterations, timing, reduced_time)
+
+    def _solve_rows(
+        self, qp: QP, kept: BoolArray, likely: BoolArray, warm_x: FloatArray | None
+    ) -> Solution:
+        reduced = qp.select_rows(kept)
+        warm = None
+        adapter = self.adapter
+        use_x = self.config.use_warm_start and adapter.uses_primal_start and warm_x is not None
+        use_set = self.config.use_working_set and adapter.uses_working_set
+        if use_x or use_set:
+            warm = WarmStart(
+                x=warm_x if use_x else None,
+                active=likely[kept] if use_set else None,
+            )
+        return adapter.solve(reduced, warm, self._settings)
+
+    def _verify(
+        self, qp: QP, kept: BoolArray, solution: Solution
+    ) -> tuple[Certificate | None, BoolArray | None]:
+        """``(certificate, None)`` when optimal for the original QP, else ``(None, violated rows)``.
+
+        ``violated`` is ``None`` when repair cannot help (no answer, or an
+        answer that is feasible but not certified).
+        """
+        if solution.status != "optimal" or solution.x is None or solution.y is None:
+            return None, None
+        y = _expand(solution.y, kept, qp.m)
+        try:
+            certificate = certify(qp, solution.x, y, self.tolerances, y_eq=solution.y_eq)
+        except ValueError:  # NaN in a backend's answer
+            return None, None
+        if certificate.optimal:
+            return certificate, None
+        violated = certificate.slack < -certificate.bounds["primal"]
+        if not violated.any() or (violated & kept).any():
+            return None, None
+        return None, violated
+
+    def _solve_full(
+        self,
+        qp: QP,
+        predicted: BoolArray,
+        warm_x: FloatArray | None,
+        rounds: int,
+        iterations: int,
+        timing: Timing,
+        reduced_time: float,
+    ) -> Result:
+        start = time.perf_counter()
+        warm = None
+        if self.config.use_warm_start and self.adapter.uses_primal_start and warm_x is not None:
+            warm = WarmStart(x=warm_x)
+        solution = solve_qp(
+            qp,
+            self.config.solver,
+            warm,
+            self.config.settings,
+            tolerances=self.tolerances,
+            check=False,
+        )
+        if not solution.optimal and warm is not None:  # a bad warm start must not cost the answer
+            solution = solve_qp(
+                qp,
+                self.config.solver,
+                None,
+                self.config.settings,
+                tolerances=self.tolerances,
+                check=False,
+            )
+        timing.full = time.perf_counter() - start
+        if not solution.optimal or solution.certificate is None:
+            raise SolverFailedError(
+                f"{self.config.solver} could not certify the full QP either (status "
+                f"{solution.status!r}, {solution.raw_status!r}); no answer is returned. Try "
+                "another solver or a looser tolerance profile."
+            )
+        assert solution.x is not None and solution.y is not None
+        return Result(
+            x=solution.x,
+            y=solution.y,
+            y_eq=solution.y_eq,
+            path="full",
+            kept=np.ones(qp.m, dtype=bool),
+            predicted=predicted,
+            rounds=rounds,
+            iterations=iterations + max(solution.iterations, 0),
+            timing=timing,
+            certificate=solution.certificate,
+            reduced_solve_time=reduced_time,
+        )
+
+    def _try_analytic(
+        self, qp: QP, probabilities: FloatArray, predicted: BoolArray, timing: Timing
+    ) -> Result | None:
+        assert self._analytic is not None
+        start = time.perf_counter()
+        active = probabilities >= WORKING_SET_THRESHOLD
+        candidate = self._analytic.solve(qp, active)
+        timing.solve = time.perf_counter() - start
+        if candidate is None:
+            return None
+        start = time.perf_counter()
+        x, y, y_eq = candidate
+        certificate = certify(qp, x, y, self.tolerances, y_eq=y_eq)
+        timing.verify = time.perf_counter() - start
+        if not certificate.optimal:
+            return None
+        return Result(
+            x=x,
+            y=y,
+            y_eq=y_eq,
+            path="analytic",
+            kept=active,
+            predicted=predicted,
+            rounds=0,
+            iterations=0,
+            timing=timing,
+            certificate=certificate,
+            reduced_solve_time=timing.solve,
+        )
+
+
+def certificate_active(qp: QP, x: FloatArray, tolerances: Tolerances) -> BoolArray:
+    """Rows of ``qp`` that hold with equality (within tolerance) at ``x``."""
+    return qp.h - qp.G @ x <= tolerances.active
+
+
+def _expand(values: FloatArray | None, kept: BoolArray, m: int) -> FloatArray:
+    full = np.zeros(m)
+    if values is not None:
+        full[kept] = values
+    return full
