@@ -29,6 +29,7 @@ BENCH: dict[str, tuple[str, str]] = {
     "inference": ("tmpc.bench.inference", "latency of the deployed predictors"),
     "sweep": ("tmpc.bench.sweep", "7 solvers x 3 robots: full vs TransformerMPC"),
     "nmpc": ("tmpc.bench.nmpc", "nonlinear MPC among K obstacles: full, reduced, merged"),
+    "closedloop": ("tmpc.bench.closed_loop", "closed loops of full MPC vs TransformerMPC"),
 }
 
 
