@@ -81,36 +81,39 @@ def _episode_frame(
     return frame
 
 
-def run_closed_loop(config: ClosedLoopConfig, out: Path) -> pd.DataFrame:
-    """Simulate every robot with both controllers; write ``closed_loop.csv`` into ``out``."""
+def _robot_frames(name: str, config: ClosedLoopConfig) -> list[pd.DataFrame]:
+    """Both controllers from the same initial states of one robot."""
     from tmpc.pipeline import TransformerMPC
     from tmpc.solvers import solve
 
+    pipeline = TransformerMPC.load(config.model_dir / name, solver=config.solver)
+    robot = pipeline.robot
+    paths: list[str] = []
+
+    def accelerated(theta: np.ndarray) -> np.ndarray:
+        result = pipeline.solve(theta)
+        paths.append(result.path)
+        return result.x
+
+    def full(theta: np.ndarray) -> np.ndarray:
+        solution = solve(robot.qp.instantiate(theta), config.solver)
+        assert solution.x is not None
+        return solution.x
+
     frames = []
+    for episode, x0 in enumerate(robot.initial_states(config.episodes, config.seed)):
+        paths.clear()
+        reference = robot.simulate(x0, full, config.steps)
+        loop = robot.simulate(x0, accelerated, config.steps)
+        frames.append(_episode_frame(name, episode, "full", reference, []))
+        frames.append(_episode_frame(name, episode, "tmpc", loop, list(paths)))
+    return frames
+
+
+def run_closed_loop(config: ClosedLoopConfig, out: Path) -> pd.DataFrame:
+    """Simulate every robot with both controllers; write ``closed_loop.csv`` into ``out``."""
     with single_thread():
-        for name in config.robots:
-            pipeline = TransformerMPC.load(config.model_dir / name, solver=config.solver)
-            from tmpc.robots import load as load_robot
-
-            robot = load_robot(name)
-            paths: list[str] = []
-
-            def accelerated(theta: np.ndarray) -> np.ndarray:
-                result = pipeline.solve(theta)
-                paths.append(result.path)
-                return result.x
-
-            def full(theta: np.ndarray) -> np.ndarray:
-                solution = solve(robot.qp.instantiate(theta), config.solver)
-                assert solution.x is not None
-                return solution.x
-
-            for episode, x0 in enumerate(robot.initial_states(config.episodes, config.seed)):
-                paths.clear()
-                reference = robot.simulate(x0, full, config.steps)
-                loop = robot.simulate(x0, accelerated, config.steps)
-                frames.append(_episode_frame(name, episode, "full", reference, []))
-                frames.append(_episode_frame(name, episode, "tmpc", loop, list(paths)))
+        frames = [frame for name in config.robots for frame in _robot_frames(name, config)]
     frame = pd.concat(frames, ignore_index=True)
     out.mkdir(parents=True, exist_ok=True)
     frame.to_csv(out / "closed_loop.csv", index=False)
