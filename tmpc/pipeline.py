@@ -198,6 +198,8 @@ class TransformerMPC:
         Backend name (shortcut for ``PipelineConfig(solver=...)``).
     config:
         Further settings; ``solver`` overrides ``config.solver`` when both are given.
+    robot:
+        The robot the QP belongs to, when known (set by :meth:`load`).
     """
 
     def __init__(
@@ -206,6 +208,7 @@ class TransformerMPC:
         predictor: Predictor,
         solver: str | None = None,
         config: PipelineConfig | None = None,
+        robot: Any = None,
     ) -> None:
         config = config or PipelineConfig()
         if solver is not None and solver != config.solver:
@@ -217,6 +220,7 @@ class TransformerMPC:
                 f"{qp.n_params} and {qp.m} rows: it was trained for another robot or config"
             )
         self.qp = qp
+        self.robot = robot
         self.predictor = predictor
         self.config = config
         self.adapter = get_adapter(config.solver)
@@ -239,7 +243,12 @@ class TransformerMPC:
         from tmpc.models import load_pipeline_parts
 
         robot, predictor = load_pipeline_parts(model_dir)
-        return cls(robot.qp, predictor, config=PipelineConfig(solver=solver, **config))
+        return cls(robot.qp, predictor, config=PipelineConfig(solver=solver, **config), robot=robot)
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """Backend settings in use (the adapter's defaults updated by the config)."""
+        return self._settings
 
     # -- the loop ---------------------------------------------------------------------------
 

@@ -139,11 +139,8 @@ def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
     analytic = TransformerMPC(
         qp, pipeline.predictor, config=PipelineConfig(**{**base.__dict__, "analytic": True})
     )
-    from tmpc.robots import load as load_robot
-
-    robot = load_robot(dataset.robot, **dataset.robot_config)
     return _Context(
-        robot,
+        pipeline.robot,
         dataset.theta[test],
         dataset.z[test],
         dataset.objective[test],
@@ -176,7 +173,7 @@ def _time_full(ctx: _Context, theta: np.ndarray, warm: Any, repeats: int) -> tup
     from tmpc.certificate import certify
 
     adapter = ctx.pipeline.adapter
-    settings = ctx.pipeline._settings
+    settings = ctx.pipeline.settings
     qp_holder: list[Any] = []
 
     def call() -> Any:
