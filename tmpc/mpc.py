@@ -1,0 +1,523 @@
+r"""Linear MPC problems as parametric QPs, condensed or sparse.
+
+:class:`LinearMPC` holds a linear time-invariant MPC problem (dynamics,
+quadratic costs, boxes, polytopic stage constraints, horizon) and turns it into
+a :class:`~tmpc.qp.ParametricQP` whose parameter is
+θ = (x0, r_1, ..., r_N): the initial state and the state reference trajectory.
+:meth:`LinearMPC.condensed` eliminates the states (inputs only, as qpmpc and
+the Upkie balancer do); :meth:`LinearMPC.sparse` keeps them as variables with
+the dynamics as equality rows. Both share the same inequality rows, in the same
+order, with the same :class:`~tmpc.qp.RowMetadata`, so an active set means the
+same thing in both.
+
+A robot maps its own low-dimensional parameter (state, target velocity, hover
+position, ...) onto θ with :meth:`tmpc.qp.ParametricQP.compose`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import solve_discrete_are
+
+from tmpc.errors import InvalidParameterError, InvalidProblemError
+from tmpc.qp import ParametricQP, RowMetadata
+
+__all__ = ["LinearMPC", "StageRows", "lqr"]
+
+FloatArray = NDArray[np.float64]
+
+
+def lqr(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Infinite-horizon discrete LQR: cost-to-go ``P`` and gain ``K`` (``u = -K x``).
+
+    ``P`` solves the discrete algebraic Riccati equation
+    ``P = Q + Aᵀ P A - Aᵀ P B (R + Bᵀ P B)⁻¹ Bᵀ P A`` and
+    ``K = (R + Bᵀ P B)⁻¹ Bᵀ P A`` (``scipy.linalg.solve_discrete_are``).
+    """
+    A, B, Q, R = (np.asarray(M, dtype=float) for M in (A, B, Q, R))
+    P = np.asarray(solve_discrete_are(A, B, Q, R), dtype=np.float64)
+    P = 0.5 * (P + P.T)
+    K = np.asarray(np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), dtype=np.float64)
+    return P, K
+
+
+@dataclass(frozen=True)
+class StageRows:
+    """The one-sided inequality rows of one stage, before condensing.
+
+    Row ``i`` reads ``Sx[i] x_k + Su[i] u_k <= e[i]``.
+
+    Attributes
+    ----------
+    stage:
+        The stage ``k``.
+    Sx, Su, e:
+        ``(r, nx)``, ``(r, nu)``, ``(r,)``.
+    quantity:
+        ``r`` names of the limited quantities.
+    side:
+        ``(r,)``: ``+1`` upper side, ``-1`` lower side, ``0`` one-sided.
+    pair:
+        ``(r,)`` index *within this stage* of the other side, ``-1`` when none.
+    """
+
+    stage: int
+    Sx: FloatArray
+    Su: FloatArray
+    e: FloatArray
+    quantity: tuple[str, ...]
+    side: NDArray[np.int64]
+    pair: NDArray[np.int64]
+
+
+def _box_rows(
+    lower: FloatArray | None, upper: FloatArray | None, names: tuple[str, ...]
+) -> tuple[FloatArray, FloatArray, list[str], list[int], list[int]]:
+    """Rows ``±x_i <= ±limit`` of a box: upper first, infinite sides skipped."""
+    size = len(names)
+    lo = np.full(size, -np.inf) if lower is None else lower
+    up = np.full(size, np.inf) if upper is None else upper
+    rows, limits, quantity, side, pair = [], [], [], [], []
+    for i in range(size):
+        finite_up, finite_lo = bool(np.isfinite(up[i])), bool(np.isfinite(lo[i]))
+        both = finite_up and finite_lo
+        if finite_up:
+            rows.append(np.eye(size)[i])
+            limits.append(up[i])
+            quantity.append(names[i])
+            side.append(1 if both else 0)
+            pair.append(len(rows) if both else -1)
+        if finite_lo:
+            rows.append(-np.eye(size)[i])
+            limits.append(-lo[i])
+            quantity.append(names[i])
+            side.append(-1 if both else 0)
+            pair.append(len(rows) - 2 if both else -1)
+    matrix = np.array(rows, dtype=float).reshape(len(rows), size)
+    return matrix, np.array(limits, dtype=float), quantity, side, pair
+
+
+@dataclass(frozen=True, eq=False)
+class LinearMPC:
+    r"""A linear MPC problem with a reference trajectory as parameter.
+
+    The problem, for the initial state :math:`x_0` and the state reference
+    :math:`r_1, \dots, r_N`:
+
+    .. math::
+
+        \min_{u_0..u_{N-1}}\;
+        \tfrac12 \sum_{k=1}^{N-1} (x_k - r_k)^\top Q (x_k - r_k)
+        + \tfrac12 (x_N - r_N)^\top P (x_N - r_N)
+        + \tfrac12 \sum_{k=0}^{N-1} u_k^\top R u_k
+
+    subject to :math:`x_{k+1} = A x_k + B u_k` and
+
+    * state box :math:`\underline x \le x_k \le \overline x` for
+      :math:`k = 1..N` (the given :math:`x_0` is not constrained),
+    * input box :math:`\underline u \le u_k \le \overline u` for :math:`k = 0..N-1`,
+    * polytopic stage rows :math:`C x_k + D u_k \le e` for :math:`k = 0..N-1`;
+      at :math:`k = 0` the rows whose :math:`D` row is zero are dropped (they
+      constrain only the given :math:`x_0`).
+
+    The stage cost of :math:`x_0` is a constant and is left out.
+    θ = (x0, r_1, ..., r_N), of size :math:`(N + 1) n_x`.
+
+    **Condensed** (:meth:`condensed`, decision :math:`U = (u_0..u_{N-1})`). With
+    :math:`X = (x_1..x_N) = Φ x_0 + Ψ U`, :math:`Φ = [A; A^2; …; A^N]` and
+    :math:`Ψ_{kj} = A^{k-1-j} B` for :math:`j < k` (block rows
+    :math:`k = 1..N`), :math:`\bar Q = \mathrm{diag}(Q, …, Q, P)`,
+    :math:`\bar R = \mathrm{diag}(R, …, R)`:
+
+    .. math::
+
+        H = Ψ^\top \bar Q Ψ + \bar R,\qquad
+        q(θ) = Ψ^\top \bar Q Φ\, x_0 - Ψ^\top \bar Q\, r,
+
+    and a row :math:`s_x^\top x_k + s_u^\top u_k \le e` becomes
+    :math:`(s_x^\top Ψ_k + s_u^\top E_k) U \le e - s_x^\top Φ_k x_0` with
+    :math:`Φ_0 = I, Ψ_0 = 0`. These maps are matrices computed once.
+
+    **Sparse** (:meth:`sparse`, decision :math:`z = (u_0..u_{N-1}, x_1..x_N)`):
+    Hessian :math:`\mathrm{diag}(\bar R, \bar Q)`, :math:`q(θ) = (0, -\bar Q r)`,
+    equality rows :math:`x_1 - B u_0 = A x_0` and
+    :math:`x_{k+1} - A x_k - B u_k = 0`, and the same inequality rows (the
+    state rows act on :math:`x_k` directly; at :math:`k = 0` the term
+    :math:`C x_0` moves to :math:`h(θ)`). Both forms put the inputs first, so
+    ``z[:nu]`` is :math:`u_0` in both.
+
+    **Rows**, in both forms, stage by stage (``k = 0..N``): the state box of
+    :math:`x_k` (``k >= 1``), the input box of :math:`u_k`, then the
+    polytopic rows (``k < N``). A two-sided box entry is two rows, upper side
+    first (``side`` +1/-1, linked by ``pair``); an infinite side has no row.
+
+    Parameters
+    ----------
+    A, B:
+        ``(nx, nx)`` and ``(nx, nu)`` discrete dynamics.
+    Q, R:
+        ``(nx, nx)`` PSD stage state cost and ``(nu, nu)`` PD input cost.
+    horizon:
+        Number of steps ``N >= 1``.
+    P:
+        ``(nx, nx)`` PSD terminal cost; ``Q`` when omitted.
+    state_lower, state_upper, input_lower, input_upper:
+        Box limits (``±inf`` entries allowed), or ``None`` for none.
+    C, D, e:
+        ``(nc, nx)``, ``(nc, nu)``, ``(nc,)`` polytopic stage rows
+        ``C x_k + D u_k <= e`` (``None`` for none; ``C`` or ``D`` alone is
+        allowed, the other is then zero).
+    state_names, input_names, constraint_names:
+        Names used in the row metadata; ``x[i]``, ``u[i]``, ``c[i]`` by default.
+    name:
+        Short name of the problem (messages, QP names).
+    """
+
+    A: FloatArray
+    B: FloatArray
+    Q: FloatArray
+    R: FloatArray
+    horizon: int
+    P: FloatArray | None = None
+    state_lower: FloatArray | None = None
+    state_upper: FloatArray | None = None
+    input_lower: FloatArray | None = None
+    input_upper: FloatArray | None = None
+    C: FloatArray | None = None
+    D: FloatArray | None = None
+    e: FloatArray | None = None
+    state_names: tuple[str, ...] | None = None
+    input_names: tuple[str, ...] | None = None
+    constraint_names: tuple[str, ...] | None = None
+    name: str = "mpc"
+    _stages: tuple[StageRows, ...] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        A = _matrix(self.A, "A")
+        nx = A.shape[0]
+        if A.shape != (nx, nx):
+            raise InvalidProblemError(f"A has shape {A.shape}, expected a square (nx, nx) matrix")
+        B = _matrix(self.B, "B", (nx, None))
+        nu = B.shape[1]
+        if isinstance(self.horizon, bool) or not isinstance(self.horizon, int | np.integer):
+            raise InvalidProblemError(f"horizon must be an integer, got {self.horizon!r}")
+        if self.horizon < 1:
+            raise InvalidProblemError(f"horizon must be >= 1, got {self.horizon}")
+        values: dict[str, object] = {
+            "A": A,
+            "B": B,
+            "Q": _matrix(self.Q, "Q", (nx, nx)),
+            "R": _matrix(self.R, "R", (nu, nu)),
+            "P": _matrix(self.Q if self.P is None else self.P, "P", (nx, nx)),
+            "horizon": int(self.horizon),
+        }
+        for key, size in (("state_lower", nx), ("state_upper", nx)):
+            values[key] = _limits(getattr(self, key), key, size)
+        for key, size in (("input_lower", nu), ("input_upper", nu)):
+            values[key] = _limits(getattr(self, key), key, size)
+        values.update(self._polytope(nx, nu))
+        values["state_names"] = _names(self.state_names, "state_names", "x", nx)
+        values["input_names"] = _names(self.input_names, "input_names", "u", nu)
+        nc = 0 if values["e"] is None else len(values["e"])  # type: ignore[arg-type]
+        values["constraint_names"] = _names(self.constraint_names, "constraint_names", "c", nc)
+        for key, value in values.items():
+            object.__setattr__(self, key, value)
+        object.__setattr__(
+            self, "_stages", tuple(self._stage_rows(k) for k in range(self.horizon + 1))
+        )
+
+    def _polytope(self, nx: int, nu: int) -> dict[str, FloatArray | None]:
+        if self.e is None:
+            if self.C is not None or self.D is not None:
+                raise InvalidProblemError(
+                    "C or D given without e: pass the limits e of C x + D u <= e"
+                )
+            return {"C": None, "D": None, "e": None}
+        e = _matrix(self.e, "e", (None,))
+        nc = e.shape[0]
+        C = np.zeros((nc, nx)) if self.C is None else _matrix(self.C, "C", (nc, nx))
+        D = np.zeros((nc, nu)) if self.D is None else _matrix(self.D, "D", (nc, nu))
+        return {"C": C, "D": D, "e": e}
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def nx(self) -> int:
+        """State dimension."""
+        return int(self.A.shape[0])
+
+    @property
+    def nu(self) -> int:
+        """Input dimension."""
+        return int(self.B.shape[1])
+
+    @property
+    def n_params(self) -> int:
+        """Size of θ = (x0, r_1..r_N): ``(N + 1) nx``."""
+        return (self.horizon + 1) * self.nx
+
+    @property
+    def stages(self) -> tuple[StageRows, ...]:
+        """The inequality rows of each stage ``k = 0..N`` (before condensing)."""
+        return self._stages
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """Names of θ's entries: ``x0[<state>]`` then ``r<k>[<state>]``."""
+        names = [f"x0[{s}]" for s in self._names("state")]
+        for k in range(1, self.horizon + 1):
+            names += [f"r{k}[{s}]" for s in self._names("state")]
+        return tuple(names)
+
+    def theta(self, x0: ArrayLike, reference: ArrayLike | None = None) -> FloatArray:
+        """θ for ``x0`` and a reference: ``(nx,)`` constant, ``(N, nx)`` per stage, or zero."""
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (self.nx,):
+            raise InvalidParameterError(f"x0 has shape {x0.shape}, expected ({self.nx},)")
+        N = self.horizon
+        if reference is None:
+            ref = np.zeros((N, self.nx))
+        else:
+            ref = np.asarray(reference, dtype=float)
+            if ref.shape == (self.nx,):
+                ref = np.tile(ref, (N, 1))
+            elif ref.shape != (N, self.nx):
+                raise InvalidParameterError(
+                    f"reference has shape {ref.shape}, expected ({self.nx},) or ({N}, {self.nx})"
+                )
+        return np.concatenate([x0, ref.ravel()])
+
+    # ---------------------------------------------------------- construction
+    def _names(self, kind: str) -> tuple[str, ...]:
+        names = getattr(self, f"{kind}_names")
+        assert names is not None  # filled by __post_init__
+        return tuple(names)
+
+    def _stage_rows(self, k: int) -> StageRows:
+        nx, nu, N = self.nx, self.nu, self.horizon
+        blocks: list[
+            tuple[FloatArray, FloatArray, FloatArray, list[str], list[int], list[int]]
+        ] = []
+        if k >= 1:
+            S, lim, names, sides, pairs = _box_rows(
+                self.state_lower, self.state_upper, self._names("state")
+            )
+            blocks.append((S, np.zeros((S.shape[0], nu)), lim, names, sides, pairs))
+        if k < N:
+            S, lim, names, sides, pairs = _box_rows(
+                self.input_lower, self.input_upper, self._names("input")
+            )
+            blocks.append((np.zeros((S.shape[0], nx)), S, lim, names, sides, pairs))
+            if self.e is not None:
+                assert self.C is not None and self.D is not None
+                keep = np.ones(len(self.e), dtype=bool) if k > 0 else np.any(self.D != 0, axis=1)
+                count = int(keep.sum())
+                blocks.append(
+                    (
+                        self.C[keep],
+                        self.D[keep],
+                        self.e[keep],
+                        [
+                            n
+                            for n, kept in zip(self._names("constraint"), keep, strict=True)
+                            if kept
+                        ],
+                        [0] * count,
+                        [-1] * count,
+                    )
+                )
+        Sx, Su, e = [], [], []
+        quantity: list[str] = []
+        side: list[int] = []
+        pair: list[int] = []
+        for bx, bu, be, bnames, bside, bpair in blocks:
+            offset = len(quantity)
+            Sx.append(bx)
+            Su.append(bu)
+            e.append(be)
+            quantity += bnames
+            side += bside
+            pair += [p + offset if p >= 0 else -1 for p in bpair]
+        return StageRows(
+            stage=k,
+            Sx=np.vstack(Sx) if Sx else np.zeros((0, nx)),
+            Su=np.vstack(Su) if Su else np.zeros((0, nu)),
+            e=np.concatenate(e) if e else np.zeros(0),
+            quantity=tuple(quantity),
+            side=np.array(side, dtype=np.int64),
+            pair=np.array(pair, dtype=np.int64),
+        )
+
+    def rows(self) -> RowMetadata:
+        """Metadata of the inequality rows (the same for both forms)."""
+        stage: list[int] = []
+        quantity: list[str] = []
+        side: list[int] = []
+        pair: list[int] = []
+        offset = 0
+        for block in self._stages:
+            r = len(block.quantity)
+            stage += [block.stage] * r
+            quantity += block.quantity
+            side += block.side.tolist()
+            pair += [p + offset if p >= 0 else -1 for p in block.pair.tolist()]
+            offset += r
+        return RowMetadata(np.array(stage), tuple(quantity), np.array(side), np.array(pair))
+
+    def prediction_matrices(self) -> tuple[FloatArray, FloatArray]:
+        """``(Φ, Ψ)`` with ``(x_1..x_N) = Φ x0 + Ψ U``: shapes ``(N nx, nx)``, ``(N nx, N nu)``."""
+        nx, nu, N = self.nx, self.nu, self.horizon
+        Phi = np.zeros((N * nx, nx))
+        Psi = np.zeros((N * nx, N * nu))
+        power = np.eye(nx)
+        for k in range(N):  # block row k holds x_{k+1}
+            rows = slice(k * nx, (k + 1) * nx)
+            if k > 0:
+                Psi[rows, : k * nu] = self.A @ Psi[(k - 1) * nx : k * nx, : k * nu]
+            Psi[rows, k * nu : (k + 1) * nu] = self.B
+            power = self.A @ power
+            Phi[rows] = power
+        return Phi, Psi
+
+    def _cost_blocks(self) -> tuple[FloatArray, FloatArray]:
+        N = self.horizon
+        Qbar = np.asarray(np.kron(np.eye(N), self.Q), dtype=np.float64)
+        Qbar[-self.nx :, -self.nx :] = self.P
+        return Qbar, np.asarray(np.kron(np.eye(N), self.R), dtype=np.float64)
+
+    def condensed(self) -> ParametricQP:
+        """The condensed QP in ``U = (u_0..u_{N-1})`` (see the class docstring)."""
+        nx, nu, N = self.nx, self.nu, self.horizon
+        Phi, Psi = self.prediction_matrices()
+        Qbar, Rbar = self._cost_blocks()
+        PsiQ = Psi.T @ Qbar
+        H = PsiQ @ Psi + Rbar
+        q_theta = np.hstack([PsiQ @ Phi, -PsiQ])
+        G, h0, h_theta = [], [], []
+        for block in self._stages:
+            k = block.stage
+            Gk = np.zeros((len(block.e), N * nu))
+            hk = np.zeros((len(block.e), self.n_params))
+            if k >= 1:
+                Gk += block.Sx @ Psi[(k - 1) * nx : k * nx]
+                hk[:, :nx] = -block.Sx @ Phi[(k - 1) * nx : k * nx]
+            else:
+                hk[:, :nx] = -block.Sx
+            if k < N:
+                Gk[:, k * nu : (k + 1) * nu] += block.Su
+            G.append(Gk)
+            h0.append(block.e)
+            h_theta.append(hk)
+        return ParametricQP(
+            P=0.5 * (H + H.T),
+            G=np.vstack(G),
+            q0=np.zeros(N * nu),
+            q_theta=q_theta,
+            h0=np.concatenate(h0),
+            h_theta=np.vstack(h_theta),
+            rows=self.rows(),
+            name=f"{self.name} (condensed)",
+        )
+
+    def sparse(self) -> ParametricQP:
+        """The sparse QP in ``z = (u_0..u_{N-1}, x_1..x_N)`` (see the class docstring)."""
+        nx, nu, N = self.nx, self.nu, self.horizon
+        nU, n = N * nu, N * (nu + nx)
+        Qbar, Rbar = self._cost_blocks()
+        H = np.zeros((n, n))
+        H[:nU, :nU] = Rbar
+        H[nU:, nU:] = Qbar
+        q_theta = np.zeros((n, self.n_params))
+        q_theta[nU:, nx:] = -Qbar
+        Aeq = np.zeros((N * nx, n))
+        b_theta = np.zeros((N * nx, self.n_params))
+        for k in range(N):
+            rows = slice(k * nx, (k + 1) * nx)
+            Aeq[rows, k * nu : (k + 1) * nu] = -self.B
+            Aeq[rows, nU + k * nx : nU + (k + 1) * nx] = np.eye(nx)
+            if k > 0:
+                Aeq[rows, nU + (k - 1) * nx : nU + k * nx] = -self.A
+        b_theta[:nx, :nx] = self.A
+        G, h0, h_theta = [], [], []
+        for block in self._stages:
+            k = block.stage
+            Gk = np.zeros((len(block.e), n))
+            hk = np.zeros((len(block.e), self.n_params))
+            if k >= 1:
+                Gk[:, nU + (k - 1) * nx : nU + k * nx] = block.Sx
+            else:
+                hk[:, :nx] = -block.Sx
+            if k < N:
+                Gk[:, k * nu : (k + 1) * nu] = block.Su
+            G.append(Gk)
+            h0.append(block.e)
+            h_theta.append(hk)
+        return ParametricQP(
+            P=H,
+            G=np.vstack(G),
+            q0=np.zeros(n),
+            q_theta=q_theta,
+            h0=np.concatenate(h0),
+            h_theta=np.vstack(h_theta),
+            A=Aeq,
+            b0=np.zeros(N * nx),
+            b_theta=b_theta,
+            rows=self.rows(),
+            name=f"{self.name} (sparse)",
+        )
+
+    def inputs(self, z: ArrayLike) -> FloatArray:
+        """The ``(N, nu)`` input sequence held in a decision vector of either form."""
+        z = np.asarray(z, dtype=float)
+        return z[: self.horizon * self.nu].reshape(self.horizon, self.nu)
+
+    def predict(self, x0: ArrayLike, inputs: ArrayLike) -> FloatArray:
+        """The ``(N + 1, nx)`` states ``x_0..x_N`` under ``inputs`` (``(N, nu)`` or flat)."""
+        x = np.asarray(x0, dtype=float)
+        U = np.asarray(inputs, dtype=float).reshape(self.horizon, self.nu)
+        states = [x]
+        for u in U:
+            x = self.A @ x + self.B @ u
+            states.append(x)
+        return np.array(states)
+
+
+def _matrix(value: ArrayLike, name: str, shape: tuple[int | None, ...] | None = None) -> FloatArray:
+    try:
+        array = np.array(value, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise InvalidProblemError(f"{name} is not a numeric array: {error}") from error
+    if array.ndim == 0 or (shape is None and array.ndim != 2):
+        raise InvalidProblemError(f"{name} must be a matrix, got shape {array.shape}")
+    if shape is not None and (
+        array.ndim != len(shape)
+        or any(w is not None and g != w for g, w in zip(array.shape, shape, strict=True))
+    ):
+        wanted = tuple("*" if s is None else s for s in shape)
+        raise InvalidProblemError(f"{name} has shape {array.shape}, expected {wanted}")
+    if not np.all(np.isfinite(array)):
+        raise InvalidProblemError(f"{name} has NaN or infinite entries")
+    return array
+
+
+def _limits(value: ArrayLike | None, name: str, size: int) -> FloatArray | None:
+    if value is None:
+        return None
+    array = np.array(value, dtype=float)
+    if array.ndim == 0:
+        array = np.full(size, float(array))
+    if array.shape != (size,):
+        raise InvalidProblemError(f"{name} has shape {array.shape}, expected ({size},)")
+    if np.any(np.isnan(array)):
+        raise InvalidProblemError(f"{name} has NaN entries; use ±inf for no limit")
+    return array
+
+
+def _names(value: tuple[str, ...] | None, name: str, prefix: str, size: int) -> tuple[str, ...]:
+    if value is None:
+        return tuple(f"{prefix}[{i}]" for i in range(size))
+    names = tuple(str(v) for v in value)
+    if len(names) != size:
+        raise InvalidProblemError(f"{name} has {len(names)} entries, expected {size}")
+    return names
