@@ -218,6 +218,13 @@ class LinearMPC:
             values[key] = _limits(getattr(self, key), key, size)
         for key, size in (("input_lower", nu), ("input_upper", nu)):
             values[key] = _limits(getattr(self, key), key, size)
+        for kind in ("state", "input"):
+            lower, upper = values[f"{kind}_lower"], values[f"{kind}_upper"]
+            if lower is not None and upper is not None and np.any(lower > upper):  # type: ignore[operator]
+                raise InvalidProblemError(
+                    f"{kind}_lower exceeds {kind}_upper at entries "
+                    f"{np.flatnonzero(lower > upper).tolist()}: the problem is infeasible"  # type: ignore[operator]
+                )
         values.update(self._polytope(nx, nu))
         values["state_names"] = _names(self.state_names, "state_names", "x", nx)
         values["input_names"] = _names(self.input_names, "input_names", "u", nu)
