@@ -3,8 +3,13 @@
 A dataset folder (written by ``tmpc data``, see :mod:`tmpc.datagen`) holds
 
 * ``chunks/chunk_<first index>.npz`` — consecutive instances, each chunk with
-  the arrays of :data:`ARRAYS` (instance ``index`` first, so resuming never
-  duplicates one);
+  the arrays of :data:`ARRAYS` and :data:`EXTRA_ARRAYS` (instance ``index``
+  first, so resuming never duplicates one), written atomically and
+  byte-for-byte deterministically by :func:`write_chunk`;
+* ``chunks/chunk_<first index>.json`` — the chunk's log: failed instances,
+  solve times, seconds spent (what varies between runs stays out of the
+  ``.npz``);
+* ``failures.json`` — the instances no solver certified (never stored);
 * ``dataset.json`` — the robot, its config and the generation config (written
   first, checked on resume);
 * ``card.json`` and ``card.md`` — the dataset card (statistics, machine);
@@ -19,6 +24,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import zipfile
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,7 +36,18 @@ from numpy.typing import NDArray
 
 from tmpc.errors import DataNotFoundError
 
-__all__ = ["ARRAYS", "Dataset", "Split", "load_dataset", "split_indices"]
+__all__ = [
+    "ARRAYS",
+    "EXTRA_ARRAYS",
+    "Dataset",
+    "Split",
+    "chunk_path",
+    "load_arrays",
+    "load_dataset",
+    "split_indices",
+    "write_chunk",
+    "write_json",
+]
 
 #: Arrays of every chunk: name → description (shape per instance).
 ARRAYS: dict[str, str] = {
@@ -44,6 +63,63 @@ ARRAYS: dict[str, str] = {
     "dual_residual": "certificate stationarity residual",
     "duality_gap": "certificate duality gap",
 }
+
+#: Further arrays of every chunk (read with :func:`load_arrays`, not part of :class:`Dataset`).
+EXTRA_ARRAYS: dict[str, str] = {
+    "dual_sign": "certificate max(-y, 0)",
+    "complementarity": "certificate max_i |y_i| |slack_i|",
+    "iterations": "iterations reported by the certifying solver (int64, -1 when unknown)",
+    "attempts": "solvers tried until one certified (int64; 1: the first solver)",
+}
+
+CHUNK_DIR = "chunks"
+_CHUNK_GLOB = "chunk_*.npz"
+#: Fixed time stamp of the zip members, so that equal arrays give equal files.
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def chunk_path(folder: Path | str, first: int, suffix: str = ".npz") -> Path:
+    """``folder/chunks/chunk_<first:09d><suffix>``: the file of the chunk starting at ``first``."""
+    return Path(folder) / CHUNK_DIR / f"chunk_{first:09d}{suffix}"
+
+
+def _replace_atomically(path: Path, write: Any) -> None:
+    """Write ``path`` through a hidden temporary file in the same folder, then rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(temporary, "wb") as handle:
+            write(handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def write_chunk(path: Path | str, arrays: Mapping[str, np.ndarray]) -> None:
+    """Write ``arrays`` as a compressed ``.npz`` atomically and deterministically.
+
+    Same arrays → same bytes (the zip members carry a fixed time stamp, unlike
+    ``numpy.savez``), and a reader never sees a half-written file: the data go
+    to a temporary file that is renamed over ``path`` once complete.
+    """
+
+    def write(handle: Any) -> None:
+        with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+            for name, value in arrays.items():
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                with archive.open(info, "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
+
+    _replace_atomically(Path(path), write)
+
+
+def write_json(path: Path | str, content: Any) -> None:
+    """Write ``content`` as indented JSON (sorted keys) atomically."""
+    text = json.dumps(content, indent=2, sort_keys=True, default=str) + "\n"
+    _replace_atomically(Path(path), lambda handle: handle.write(text.encode()))
 
 
 @dataclass(frozen=True)
@@ -128,6 +204,41 @@ class Dataset:
         return Dataset(self.robot, self.robot_config, meta=self.meta, path=self.path, **arrays)
 
 
+def _chunk_files(folder: Path) -> list[Path]:
+    chunks = sorted((folder / CHUNK_DIR).glob(_CHUNK_GLOB))
+    if not chunks:
+        raise DataNotFoundError(
+            f"{folder} holds no chunks yet; run (or resume) `tmpc data` with --out {folder}"
+        )
+    return chunks
+
+
+def load_arrays(path: Path | str, names: Iterable[str]) -> dict[str, np.ndarray]:
+    """The chunk arrays ``names`` of a dataset folder, concatenated in index order."""
+    folder = Path(path)
+    wanted = ["index", *(name for name in names if name != "index")]
+    parts: dict[str, list[np.ndarray]] = {name: [] for name in wanted}
+    for chunk in _chunk_files(folder):
+        with np.load(chunk, allow_pickle=False) as archive:
+            missing = [name for name in wanted if name not in archive.files]
+            if missing:
+                raise DataNotFoundError(
+                    f"{chunk} lacks the array(s) {', '.join(missing)}; it was written by "
+                    "another version of tmpc: regenerate the dataset"
+                )
+            for name in wanted:
+                parts[name].append(archive[name])
+    arrays = {name: np.concatenate(values) for name, values in parts.items()}
+    order = np.argsort(arrays["index"], kind="stable")
+    arrays = {name: value[order] for name, value in arrays.items()}
+    if np.any(np.diff(arrays["index"]) == 0):
+        raise DataNotFoundError(
+            f"{folder} holds duplicated instances (overlapping chunks); delete the folder "
+            "and regenerate it"
+        )
+    return arrays
+
+
 def load_dataset(path: Path | str) -> Dataset:
     """Read a dataset folder written by ``tmpc data``."""
     folder = Path(path)
@@ -138,24 +249,7 @@ def load_dataset(path: Path | str) -> Dataset:
             f"`tmpc data --robot ROBOT --out {folder}`"
         )
     meta = json.loads(meta_path.read_text())
-    chunks = sorted((folder / "chunks").glob("chunk_*.npz"))
-    if not chunks:
-        raise DataNotFoundError(
-            f"{folder} holds no chunks yet; run (or resume) `tmpc data` with --out {folder}"
-        )
-    parts: dict[str, list[np.ndarray]] = {name: [] for name in ARRAYS}
-    for chunk in chunks:
-        with np.load(chunk, allow_pickle=False) as archive:
-            for name in ARRAYS:
-                parts[name].append(archive[name])
-    arrays = {name: np.concatenate(values) for name, values in parts.items()}
-    order = np.argsort(arrays["index"], kind="stable")
-    arrays = {name: value[order] for name, value in arrays.items()}
-    if np.any(np.diff(arrays["index"]) == 0):
-        raise DataNotFoundError(
-            f"{folder} holds duplicated instances (overlapping chunks); delete the folder "
-            "and regenerate it"
-        )
+    arrays = load_arrays(folder, ARRAYS)
     return Dataset(
         robot=str(meta["robot"]),
         robot_config=dict(meta.get("robot_config", {})),
