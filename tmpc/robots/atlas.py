@@ -134,6 +134,11 @@ class AtlasExport:
     u_ref: FloatArray
 
     @property
+    def equilibrium(self) -> FloatArray:
+        """The balanced posture ``x_ref`` (at rest; ``u_ref`` holds it)."""
+        return self.export.x_ref.copy()
+
+    @property
     def torque_limits(self) -> FloatArray:
         """``τ_max`` (29,) in N m, recovered as ``(u - l) / 2`` of the first stage."""
         return 0.5 * (self.u[:N_JOINTS] - self.l[:N_JOINTS])
@@ -245,6 +250,11 @@ class Atlas(Robot):
     def sampling_period(self) -> float:
         """Seconds between MPC steps (the export's RK4 step, 0.01 s)."""
         return SAMPLING_PERIOD
+
+    @property
+    def equilibrium(self) -> FloatArray:
+        """The balanced posture ``x_ref`` (at rest; ``u_ref`` holds it)."""
+        return self.export.x_ref.copy()
 
     @property
     def torque_limits(self) -> FloatArray:

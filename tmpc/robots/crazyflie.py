@@ -38,7 +38,6 @@ the reference is the hover state at the target position at every stage.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -267,9 +266,9 @@ class Crazyflie(Robot):
         """Seconds between MPC steps: ``1 / control_rate_hz``."""
         return 1.0 / self.config.control_rate_hz
 
-    @cached_property
-    def hover_state(self) -> FloatArray:
-        """The 13-state hover at the origin."""
+    @property
+    def equilibrium(self) -> FloatArray:
+        """The 13-state hover at the origin (``q = 1``, at rest)."""
         s = np.zeros(13)
         s[3] = 1.0
         return s

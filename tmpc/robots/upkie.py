@@ -222,6 +222,11 @@ class Upkie(Robot):
         """Seconds between MPC steps."""
         return self.config.sampling_period
 
+    @property
+    def equilibrium(self) -> FloatArray:
+        """The upright state at rest at the origin."""
+        return np.zeros(4)
+
     def theta(self, state: ArrayLike, reference: ArrayLike | None = None) -> FloatArray:
         """θ = (state, target ground velocity); velocity 0 (balance in place) by default."""
         x = np.asarray(state, dtype=float)
