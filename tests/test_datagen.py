@@ -150,6 +150,15 @@ def test_closed_loop_instances_follow_the_dynamics(tmp_path: Path) -> None:
         assert (jump > 1e-3) if i + 1 in episode_starts else (jump < 1e-12)
 
 
+def test_closed_loop_episode_ends_at_an_uncertified_step(tmp_path: Path) -> None:
+    cfg = config(n=20, chunk_size=20, sampler="closed_loop", episode_steps=10, solver="toy_zero")
+    report = generate(TOY, tmp_path / "d", cfg, quiet=True)
+    assert (report.stored, report.failed) == (0, 2)  # the first step of each episode
+    assert report.card["instances"]["closed_loop_steps_lost"] == 18
+    failures = json.loads((tmp_path / "d" / "failures.json").read_text())
+    assert [f["index"] for f in failures] == [0, 10]
+
+
 def test_process_workers_and_dask_cluster_give_the_local_result(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
     cfg = config(n=40, chunk_size=10)

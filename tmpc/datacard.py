@@ -153,6 +153,10 @@ def _max(values: NDArray[np.float64]) -> float | None:
     return float(values.max()) if values.size else None
 
 
+def _sci(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2e}"
+
+
 def _pct(value: float) -> str:
     return f"{100 * value:.1f} %"
 
@@ -217,8 +221,10 @@ def _solver_lines(card: dict[str, Any]) -> list[str]:
         "",
         f"Answers per solver: {c['solver_counts']}; needed a fallback: {c['needed_fallback']}; "
         f"failed (not stored): {card['failures']['count']}.",
-        f"Max residuals: primal {c['max_primal_residual']}, dual {c['max_dual_residual']}, "
-        f"gap {c['max_duality_gap']}, complementarity {c['max_complementarity']}.",
+        f"Max residuals: primal {_sci(c['max_primal_residual'])}, "
+        f"dual {_sci(c['max_dual_residual'])}, gap {_sci(c['max_duality_gap'])}, "
+        f"complementarity {_sci(c['max_complementarity'])} "
+        f"(tolerance profile `{c['tolerances']}`).",
         "",
         "| solver | count | mean | median | p95 | max |",
         "|---|---:|---:|---:|---:|---:|",
