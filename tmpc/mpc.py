@@ -393,36 +393,43 @@ class LinearMPC:
         Qbar[-self.nx :, -self.nx :] = self.P
         return Qbar, np.asarray(np.kron(np.eye(N), self.R), dtype=np.float64)
 
+    def _inequalities(self, sparse: bool) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(G, h0, h_theta)`` of the stage rows in the condensed or sparse variables."""
+        nx, nu, N = self.nx, self.nu, self.horizon
+        nU = N * nu
+        n = nU + (N * nx if sparse else 0)
+        Phi, Psi = self.prediction_matrices()
+        G, h_theta = [], []
+        for block in self._stages:
+            k, r = block.stage, len(block.e)
+            Gk, hk = np.zeros((r, n)), np.zeros((r, self.n_params))
+            if k == 0:  # x0 is the parameter: its rows move to h(θ)
+                hk[:, :nx] = -block.Sx
+            elif sparse:
+                Gk[:, nU + (k - 1) * nx : nU + k * nx] = block.Sx
+            else:
+                Gk += block.Sx @ Psi[(k - 1) * nx : k * nx]
+                hk[:, :nx] = -block.Sx @ Phi[(k - 1) * nx : k * nx]
+            if k < N:
+                Gk[:, k * nu : (k + 1) * nu] += block.Su
+            G.append(Gk)
+            h_theta.append(hk)
+        return np.vstack(G), np.concatenate([b.e for b in self._stages]), np.vstack(h_theta)
+
     def condensed(self) -> ParametricQP:
         """The condensed QP in ``U = (u_0..u_{N-1})`` (see the class docstring)."""
-        nx, nu, N = self.nx, self.nu, self.horizon
         Phi, Psi = self.prediction_matrices()
         Qbar, Rbar = self._cost_blocks()
         PsiQ = Psi.T @ Qbar
         H = PsiQ @ Psi + Rbar
-        q_theta = np.hstack([PsiQ @ Phi, -PsiQ])
-        G, h0, h_theta = [], [], []
-        for block in self._stages:
-            k = block.stage
-            Gk = np.zeros((len(block.e), N * nu))
-            hk = np.zeros((len(block.e), self.n_params))
-            if k >= 1:
-                Gk += block.Sx @ Psi[(k - 1) * nx : k * nx]
-                hk[:, :nx] = -block.Sx @ Phi[(k - 1) * nx : k * nx]
-            else:
-                hk[:, :nx] = -block.Sx
-            if k < N:
-                Gk[:, k * nu : (k + 1) * nu] += block.Su
-            G.append(Gk)
-            h0.append(block.e)
-            h_theta.append(hk)
+        G, h0, h_theta = self._inequalities(sparse=False)
         return ParametricQP(
             P=0.5 * (H + H.T),
-            G=np.vstack(G),
-            q0=np.zeros(N * nu),
-            q_theta=q_theta,
-            h0=np.concatenate(h0),
-            h_theta=np.vstack(h_theta),
+            G=G,
+            q0=np.zeros(H.shape[0]),
+            q_theta=np.hstack([PsiQ @ Phi, -PsiQ]),
+            h0=h0,
+            h_theta=h_theta,
             rows=self.rows(),
             name=f"{self.name} (condensed)",
         )
@@ -438,35 +445,18 @@ class LinearMPC:
         q_theta = np.zeros((n, self.n_params))
         q_theta[nU:, nx:] = -Qbar
         Aeq = np.zeros((N * nx, n))
+        Aeq[:, :nU] = np.kron(np.eye(N), -self.B)
+        Aeq[:, nU:] = np.eye(N * nx) - np.kron(np.eye(N, k=-1), self.A)
         b_theta = np.zeros((N * nx, self.n_params))
-        for k in range(N):
-            rows = slice(k * nx, (k + 1) * nx)
-            Aeq[rows, k * nu : (k + 1) * nu] = -self.B
-            Aeq[rows, nU + k * nx : nU + (k + 1) * nx] = np.eye(nx)
-            if k > 0:
-                Aeq[rows, nU + (k - 1) * nx : nU + k * nx] = -self.A
         b_theta[:nx, :nx] = self.A
-        G, h0, h_theta = [], [], []
-        for block in self._stages:
-            k = block.stage
-            Gk = np.zeros((len(block.e), n))
-            hk = np.zeros((len(block.e), self.n_params))
-            if k >= 1:
-                Gk[:, nU + (k - 1) * nx : nU + k * nx] = block.Sx
-            else:
-                hk[:, :nx] = -block.Sx
-            if k < N:
-                Gk[:, k * nu : (k + 1) * nu] = block.Su
-            G.append(Gk)
-            h0.append(block.e)
-            h_theta.append(hk)
+        G, h0, h_theta = self._inequalities(sparse=True)
         return ParametricQP(
             P=H,
-            G=np.vstack(G),
+            G=G,
             q0=np.zeros(n),
             q_theta=q_theta,
-            h0=np.concatenate(h0),
-            h_theta=np.vstack(h_theta),
+            h0=h0,
+            h_theta=h_theta,
             A=Aeq,
             b0=np.zeros(N * nx),
             b_theta=b_theta,

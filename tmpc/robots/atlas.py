@@ -134,11 +134,6 @@ class AtlasExport:
     u_ref: FloatArray
 
     @property
-    def equilibrium(self) -> FloatArray:
-        """The balanced posture ``x_ref`` (at rest; ``u_ref`` holds it)."""
-        return self.export.x_ref.copy()
-
-    @property
     def torque_limits(self) -> FloatArray:
         """``τ_max`` (29,) in N m, recovered as ``(u - l) / 2`` of the first stage."""
         return 0.5 * (self.u[:N_JOINTS] - self.l[:N_JOINTS])

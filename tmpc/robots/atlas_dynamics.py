@@ -66,6 +66,13 @@ def _pose(element: ET.Element | None) -> FloatArray:
     return T
 
 
+def _attribute(element: ET.Element | None, key: str) -> str:
+    value = None if element is None else element.get(key)
+    if value is None:
+        raise DataNotFoundError(f"malformed URDF: an element lacks its {key!r} attribute")
+    return value
+
+
 def _inverse(T: FloatArray) -> FloatArray:
     out = np.eye(4)
     out[:3, :3] = T[:3, :3].T
@@ -145,13 +152,13 @@ def build_tree(urdf: Path, root: str, order: Sequence[str]) -> list[Body]:
         robot = ET.parse(urdf).getroot()
     except (OSError, ET.ParseError) as error:
         raise DataNotFoundError(f"cannot read the URDF {urdf}: {error}") from error
-    links = {link.get("name"): link for link in robot.findall("link")}
+    links = {_attribute(link, "name"): link for link in robot.findall("link")}
     edges: dict[str, list[tuple[ET.Element, str, bool]]] = {name: [] for name in links}
     for joint in robot.findall("joint"):
-        parent = joint.find("parent").get("link")  # type: ignore[union-attr]
-        child = joint.find("child").get("link")  # type: ignore[union-attr]
-        edges[parent].append((joint, child, False))  # type: ignore[index]
-        edges[child].append((joint, parent, True))  # type: ignore[index]
+        parent = _attribute(joint.find("parent"), "link")
+        child = _attribute(joint.find("child"), "link")
+        edges[parent].append((joint, child, False))
+        edges[child].append((joint, parent, True))
     # frame of each visited link in its body's frame, and the body index it belongs to
     T_body_link: dict[str, FloatArray] = {root: np.eye(4)}
     owner: dict[str, int] = {root: -1}
@@ -165,7 +172,9 @@ def build_tree(urdf: Path, root: str, order: Sequence[str]) -> list[Body]:
             seen.add(other)
             queue.append(other)
             origin = _pose(joint.find("origin"))
-            axis = np.array([float(v) for v in joint.find("axis").get("xyz").split()])  # type: ignore[union-attr]
+            axis_element = joint.find("axis")
+            axis_text = "1 0 0" if axis_element is None else axis_element.get("xyz", "1 0 0")
+            axis = np.array([float(v) for v in axis_text.split()])
             pre, post = (np.eye(4), _inverse(origin)) if flipped else (origin, np.eye(4))
             T_parent_pre = T_body_link[link] @ pre
             if joint.get("type") == "fixed":
@@ -196,9 +205,9 @@ def build_tree(urdf: Path, root: str, order: Sequence[str]) -> list[Body]:
     for name in order:
         body = raw[position[name]]
         inertia = sum(_link_inertia(links[ln], T_body_link[ln]) for ln in body["links"])
-        parent = -1 if body["parent"] < 0 else order.index(raw[body["parent"]]["joint"])
+        parent_index = -1 if body["parent"] < 0 else list(order).index(raw[body["parent"]]["joint"])
         axis = body["axis"] / np.linalg.norm(body["axis"])
-        bodies.append(Body(name, parent, body["X_tree"], axis, np.asarray(inertia)))
+        bodies.append(Body(name, parent_index, body["X_tree"], axis, np.asarray(inertia)))
     if any(b.parent >= i for i, b in enumerate(bodies)):
         raise DataNotFoundError(f"joint order {order} does not list parents before children")
     return bodies
