@@ -270,6 +270,7 @@ def test_cli_generates_from_options_and_yaml(
     ("args", "message"),
     [
         (["--robot", "nosuch"], "unknown robot 'nosuch'"),
+        (["--robot", "crazyflie", "--override", "nosuch=1"], "unknown override(s) nosuch"),
         (["--robot", "toy_robot:load", "--override", "horizon"], "must read key=value"),
         (["--robot", "toy_robot:load", "--override", "nosuch=1"], "unknown override"),
         (["--robot", "toy_robot:load", "--override", "horizon=two"], "must be an integer"),

@@ -5,7 +5,7 @@ into chunks of ``chunk_size`` consecutive instances; a chunk is the unit of
 work, of parallelism and of resuming:
 
 * **Sampling.** Chunk ``k`` draws its parameters with its own seed
-  ``SeedSequence(seed, spawn_key=(k,))`` (:func:`chunk_seed`): with the
+  ``SeedSequence(seed, spawn_key=(k,))`` (:func:`tmpc.datachunks.chunk_seed`): with the
   ``random`` sampler ``θ = robot.sample(count, chunk_seed)``; with
   ``closed_loop`` the MPC itself runs episodes of ``episode_steps`` from
   ``robot.initial_states(episodes, chunk_seed)`` and every visited θ is an
