@@ -165,6 +165,28 @@ def test_equilibrium_stays_put(robots: dict[str, Robot], name: str) -> None:
     np.testing.assert_allclose(after, state, atol=1e-9)
 
 
+@pytest.mark.parametrize("name", ROBOTS)
+def test_simulator_agrees_with_linear_model(robots: dict[str, Robot], name: str) -> None:
+    """One nonlinear step from a small perturbation matches A δx + B δu to second order."""
+    robot = robots[name]
+    nx, nu = robot.nx, robot.nu  # type: ignore[attr-defined]
+    equilibrium = robot.equilibrium  # type: ignore[attr-defined]
+    theta_eq = robot.theta(equilibrium)
+    u_eq = robot.first_input(np.zeros(robot.qp.n), theta_eq)
+    rng = np.random.default_rng(7)
+    dx, du = 1e-4 * rng.normal(size=nx), 1e-4 * rng.normal(size=nu)
+    start = equilibrium.copy()
+    if name == "crazyflie":  # 12 reduced states → 13-state simulator state
+        start = robot.equilibrium + np.r_[dx[:3], 0.0, dx[3:]]  # type: ignore[attr-defined]
+        start[3:7] /= np.linalg.norm(start[3:7])
+        dx = robot.theta(start)[:nx] - theta_eq[:nx]
+    else:
+        start = start + dx
+    after = robot.theta(robot.step(start, u_eq + du))[:nx] - theta_eq[:nx]
+    predicted = robot.A @ dx + robot.B @ du  # type: ignore[attr-defined]
+    assert np.abs(after - predicted).max() < 1e-3 * np.abs(predicted).max()
+
+
 #: robot: (perturbation of the equilibrium, steps, entries that must return, error ratio).
 #: Upkie's reference moves with the robot (r_k = r_0 + k T v): it stops wherever it is. Atlas's
 #: arms ring down slowly under ReLU-QP's weights (a 0.5 rad/s hip-roll kick, 2 s).
