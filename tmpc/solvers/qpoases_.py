@@ -1,0 +1,279 @@
+"""qpOASES (online active-set) through tmpc's own binding, cold, warm or hot-started.
+
+The QP goes to qpOASES as simple bounds, two-sided general rows and equality
+rows (``lbA = ubA``), see :mod:`tmpc.solvers.qpoases_binding`; problems
+without general rows use ``QProblemB``, the others ``QProblem``.
+
+* **Cold**: ``QProblem::init`` from an empty working set.
+* **Warm**: ``WarmStart.active`` becomes the guessed status of every bound and
+  constraint (``TwoSidedForm.working_set``; equalities always active),
+  ``WarmStart.x`` / ``WarmStart.y`` the primal / dual start of ``init``. A warm
+  start qpOASES rejects (e.g. a linearly dependent working set) is followed by
+  a cold ``init`` and ``warm_start_used = False``.
+* **Hot**: :class:`QpoasesSequence` solves a sequence of QPs that share
+  ``P, G, A`` with ``QProblem::hotstart`` (previous working set and
+  factorisation, new ``q, h, b``).
+
+Options: qpOASES' ``mpc`` preset (``default_settings["preset"]``). On
+qpbenchmark's 62 MPC problems it certifies every cold, warm and hot-started
+answer at tmpc's ``high`` profile, like the ``default`` and ``reliable``
+presets, but 5-50 times faster: those start from *all bounds at their lower
+limit* (``initialStatusBounds = ST_LOWER``), ~66 working-set changes on
+WHLIPBAL where the optimum has almost none, and ~1300 on QUADCMPC. ``mpc``
+starts from an empty working set and treats equalities as always active. It
+regularises a singular Hessian (``H + εI``), which turns an unbounded QP into a
+huge finite answer: when the answer of a regularised solve is not even
+certified at the ``low`` profile, the QP is solved again with the
+unregularised ``default`` preset, whose curvature tests report unboundedness
+(``unregularised_fallback``; measured by ``tests/test_qpoases.py``).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from tmpc.certificate import PROFILES, certify
+from tmpc.errors import SolverNotAvailableError
+from tmpc.qp import QP
+from tmpc.solvers.base import (
+    STATUS_FAILED,
+    STATUS_INFEASIBLE,
+    STATUS_MAX_ITER,
+    STATUS_OPTIMAL,
+    Solution,
+    SolverAdapter,
+    WarmStart,
+    register,
+)
+from tmpc.solvers.qpoases_binding import (
+    EXTENSION,
+    INSTALL_HINT,
+    QpoasesData,
+    build_options,
+    dual_start,
+    guessed_statuses,
+    hotstart_limits,
+    load_extension,
+    max_wsr,
+    status_of,
+    tmpc_duals,
+    to_qpoases,
+)
+
+__all__ = ["QpoasesAdapter", "QpoasesSequence", "solve_init"]
+
+#: A regularised answer failing this profile is re-solved without regularisation.
+REGULARISED_CHECK = PROFILES["low"]
+FALLBACK_PRESET = "default"
+
+
+def _solution(result: Any, data: QpoasesData, iterations: int, warm: bool) -> Solution:
+    status = status_of(result)
+    x = y = y_eq = None
+    if status == STATUS_OPTIMAL:
+        x = np.asarray(result.x)
+        y, y_eq = tmpc_duals(data, result.y)
+    raw = f"{result.return_value}: {result.message}"
+    return Solution(x, y, y_eq, status, "qpoases", iterations, 0.0, 0.0, warm, raw)
+
+
+def _init_arguments(data: QpoasesData, warm_start: WarmStart | None) -> dict[str, Any]:
+    arguments: dict[str, Any] = {}
+    if warm_start is None:
+        return arguments
+    guess = None
+    if warm_start.active is not None:
+        guess = guessed_statuses(data, warm_start.active)
+        arguments.update(guess)
+    if warm_start.x is not None:
+        arguments["x0"] = np.asarray(warm_start.x, dtype=float)
+    if warm_start.y is not None:
+        arguments["y0"] = dual_start(data, np.asarray(warm_start.y, dtype=float), guess)
+    return arguments
+
+
+def _regularised_failure(qp: QP, result: Any, solution: Solution) -> bool:
+    """True when a regularised solve's answer is no optimum of ``qp`` at all."""
+    if not result.regularised or solution.x is None:
+        return False
+    certificate = certify(qp, solution.x, solution.y, REGULARISED_CHECK, y_eq=solution.y_eq)
+    return not certificate.optimal
+
+
+def solve_init(
+    qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]
+) -> tuple[Solution, Any, QpoasesData | None]:
+    """``init`` of a fresh qpOASES solver: ``(solution, solver, data)``.
+
+    ``solution.iterations`` and ``solve_time`` cover every ``init`` it took (a
+    rejected warm start, the unregularised fallback); ``setup_time`` is the
+    conversion of ``qp``.
+    """
+    start = time.perf_counter()
+    if qp.n == 0:
+        empty = Solution(None, None, None, STATUS_FAILED, "qpoases", raw_status="n = 0")
+        return empty, None, None
+    ext = load_extension()
+    data = to_qpoases(qp)
+    use_b = bool(settings.get("use_qproblemb", True))
+    solver = ext.Solver(data.n, data.nC, build_options(settings), use_b)
+    problem = data.problem()
+    problem.update(max_wsr=max_wsr(settings, data.n, data.nC))
+    problem.update(max_cpu_time=settings.get("max_cpu_time"))
+    warm = _init_arguments(data, warm_start)
+    setup_time = time.perf_counter() - start
+    start = time.perf_counter()
+    result = solver.init(**problem, **warm)
+    iterations, notes = result.nwsr, []
+    if warm and status_of(result) in (STATUS_FAILED, STATUS_MAX_ITER):
+        notes.append(f"warm start rejected ({result.message}), solved cold")
+        warm = {}
+        result = solver.init(**problem)
+        iterations += result.nwsr
+    solution = _solution(result, data, iterations, bool(warm))
+    if settings.get("unregularised_fallback", True) and _regularised_failure(qp, result, solution):
+        notes.append(f"regularised answer not optimal, re-solved with preset {FALLBACK_PRESET}")
+        plain = {**settings, "preset": FALLBACK_PRESET, "enableRegularisation": False}
+        solver = ext.Solver(data.n, data.nC, build_options(plain), use_b)
+        result = solver.init(**problem)
+        solution = _solution(result, data, iterations + result.nwsr, False)
+    solution.setup_time, solution.solve_time = setup_time, time.perf_counter() - start
+    solution.raw_status = "; ".join([solution.raw_status, *notes])
+    return solution, solver, data
+
+
+@register
+class QpoasesAdapter(SolverAdapter):
+    """qpOASES through tmpc's binding: cold or warm ``init`` of a fresh ``QProblem``.
+
+    For a sequence of QPs with the same matrices, :meth:`sequence` returns a
+    :class:`QpoasesSequence` that hot-starts each solve from the previous one.
+
+    Settings: ``preset`` (``"mpc"``, ``"default"``, ``"reliable"``, ``"fast"``),
+    ``max_wsr`` (working-set recalculations; ``None``: ``10 (n + nC) + 100``),
+    ``max_cpu_time`` (seconds, ``None``: no limit), ``use_qproblemb``
+    (``QProblemB`` for bound-only QPs: 1.7× faster on WHLIPBAL with the default
+    preset, the same with ``mpc``), ``unregularised_fallback`` (see the module
+    docstring), and any qpOASES ``Options`` field by its name
+    (e.g. ``terminationTolerance``).
+    """
+
+    name = "qpoases"
+    module = EXTENSION
+    install_hint = INSTALL_HINT
+    uses_primal_start = True
+    uses_dual_start = True
+    uses_working_set = True
+    default_settings: ClassVar[dict[str, Any]] = {
+        "preset": "mpc",
+        "max_wsr": None,
+        "max_cpu_time": None,
+        "use_qproblemb": True,
+        "unregularised_fallback": True,
+    }
+
+    @classmethod
+    def available(cls) -> bool:
+        """True when the binding and its qpOASES library load."""
+        try:
+            load_extension()
+        except SolverNotAvailableError:
+            return False
+        return True
+
+    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        return solve_init(qp, warm_start, settings)[0]
+
+    @staticmethod
+    def sequence(settings: dict[str, Any] | None = None) -> QpoasesSequence:
+        """A hot-starting solver for QPs that share ``P``, ``G`` and ``A``."""
+        return QpoasesSequence(settings)
+
+
+class QpoasesSequence:
+    """Solve a sequence of QPs with the same ``P``, ``G``, ``A`` by hot starts.
+
+    The first :meth:`solve`, any solve whose matrices or row structure differ
+    from the previous QP's, and any solve after a non-optimal one run
+    ``QProblem::init`` (warm-started from ``warm_start`` if given). Every other
+    solve runs ``QProblem::hotstart`` with the new ``q, h, b``: it starts from
+    the previous optimal working set, reuses its factorisation, ignores
+    ``warm_start`` and reports ``warm_start_used = True``. Answers are raw,
+    like :meth:`QpoasesAdapter.solve`: certify them with :func:`tmpc.qp.certify`.
+    Not thread-safe: one sequence per thread.
+
+    Parameters
+    ----------
+    settings:
+        Overrides of :attr:`QpoasesAdapter.default_settings`.
+    """
+
+    def __init__(self, settings: dict[str, Any] | None = None) -> None:
+        self.settings = {**QpoasesAdapter.default_settings, **(settings or {})}
+        build_options(self.settings)  # an unknown setting fails here, not mid-sequence
+        self._solver: Any = None
+        self._data: QpoasesData | None = None
+        self._qp: QP | None = None
+
+    def reset(self) -> None:
+        """Forget the previous solve: the next one is an ``init``."""
+        self._solver = self._data = self._qp = None
+
+    def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution:
+        """Hot-start from the previous QP when its matrices match, otherwise ``init``."""
+        if self._data is None or not self._same_matrices(qp):
+            solution, self._solver, self._data = solve_init(qp, warm_start, self.settings)
+        else:
+            solution = self._hotstart(qp, self._data)
+        if solution.status == STATUS_OPTIMAL:
+            self._qp = qp
+        else:
+            self.reset()
+        return solution
+
+    def _same_matrices(self, qp: QP) -> bool:
+        old = self._qp
+        if old is None or (qp.n, qp.m, qp.p) != (old.n, old.m, old.p):
+            return False
+        pairs = [(qp.P, old.P), (qp.G, old.G), (qp.rows.pair, old.rows.pair)]
+        if qp.A is not None and old.A is not None:  # same p: both or neither
+            pairs.append((qp.A, old.A))
+        return all(new is was or np.array_equal(new, was) for new, was in pairs)
+
+    def _hotstart(self, qp: QP, data: QpoasesData) -> Solution:
+        start = time.perf_counter()
+        limits = hotstart_limits(data, qp.h, qp.b)
+        g = np.ascontiguousarray(qp.q)
+        budget = max_wsr(self.settings, data.n, data.nC)
+        crossed = sum(
+            int(np.count_nonzero(limits[low] > limits[up]))
+            for low, up in (("lb", "ub"), ("lbA", "ubA"))
+            if limits[low] is not None
+        )
+        setup_time = time.perf_counter() - start
+        if crossed:  # qpOASES' hotstart may claim success on crossed limits: never call it
+            why = f"hotstart skipped: {crossed} constraint(s) with lower limit > upper limit"
+            return Solution(
+                None, None, None, STATUS_INFEASIBLE, "qpoases", 0, setup_time, 0.0, False, why
+            )
+        start = time.perf_counter()
+        result = self._solver.hotstart(
+            g, **limits, max_wsr=budget, max_cpu_time=self.settings.get("max_cpu_time")
+        )
+        solution = _solution(result, data, result.nwsr, True)
+        solution.setup_time, solution.solve_time = setup_time, time.perf_counter() - start
+        solution.raw_status = f"hotstart {solution.raw_status}"
+        if solution.status == STATUS_FAILED or (
+            self.settings.get("unregularised_fallback", True)
+            and _regularised_failure(qp, result, solution)
+        ):  # qpOASES lost its way: solve afresh
+            retry, self._solver, self._data = solve_init(qp, None, self.settings)
+            retry.iterations += solution.iterations
+            retry.setup_time += setup_time
+            retry.solve_time += solution.solve_time
+            retry.raw_status = f"{solution.raw_status}; then init: {retry.raw_status}"
+            return retry
+        return solution
