@@ -74,30 +74,46 @@ class StageRows:
 
 
 def _box_rows(
-    lower: FloatArray | None, upper: FloatArray | None, names: tuple[str, ...]
-) -> tuple[FloatArray, FloatArray, list[str], list[int], list[int]]:
-    """Rows ``±x_i <= ±limit`` of a box: upper first, infinite sides skipped."""
+    stage: int, lower: FloatArray | None, upper: FloatArray | None, names: tuple[str, ...],
+    on_state: bool, nx: int, nu: int,
+) -> StageRows:  # fmt: skip
+    """Rows ``±x_i <= ±limit`` of a box on ``x_k`` or ``u_k`` (upper first, no infinite side)."""
     size = len(names)
-    lo = np.full(size, -np.inf) if lower is None else lower
     up = np.full(size, np.inf) if upper is None else upper
+    lo = np.full(size, -np.inf) if lower is None else lower
     rows, limits, quantity, side, pair = [], [], [], [], []
     for i in range(size):
-        finite_up, finite_lo = bool(np.isfinite(up[i])), bool(np.isfinite(lo[i]))
-        both = finite_up and finite_lo
-        if finite_up:
-            rows.append(np.eye(size)[i])
-            limits.append(up[i])
-            quantity.append(names[i])
-            side.append(1 if both else 0)
-            pair.append(len(rows) if both else -1)
-        if finite_lo:
-            rows.append(-np.eye(size)[i])
-            limits.append(-lo[i])
-            quantity.append(names[i])
-            side.append(-1 if both else 0)
-            pair.append(len(rows) - 2 if both else -1)
-    matrix = np.array(rows, dtype=float).reshape(len(rows), size)
-    return matrix, np.array(limits, dtype=float), quantity, side, pair
+        both = bool(np.isfinite(up[i]) and np.isfinite(lo[i]))
+        for sign, limit in ((1.0, up[i]), (-1.0, -lo[i])):
+            if np.isfinite(limit):
+                rows.append(sign * np.eye(size)[i])
+                limits.append(limit)
+                quantity.append(names[i])
+                side.append(int(sign) if both else 0)
+                pair.append(len(rows) - 1 + int(sign) if both else -1)
+    S = np.array(rows, dtype=float).reshape(len(rows), size)
+    zero = np.zeros((len(rows), nu if on_state else nx))
+    return StageRows(
+        stage, S if on_state else zero, zero if on_state else S, np.array(limits, dtype=float),
+        tuple(quantity), np.array(side, dtype=np.int64), np.array(pair, dtype=np.int64),
+    )  # fmt: skip
+
+
+def _concat(stage: int, parts: list[StageRows], nx: int, nu: int) -> StageRows:
+    """One block of rows from consecutive blocks (pair indices shifted)."""
+    offsets = np.cumsum([0] + [len(p.e) for p in parts])
+    return StageRows(
+        stage,
+        np.vstack([np.zeros((0, nx))] + [p.Sx for p in parts]),
+        np.vstack([np.zeros((0, nu))] + [p.Su for p in parts]),
+        np.concatenate([np.zeros(0)] + [p.e for p in parts]),
+        tuple(name for p in parts for name in p.quantity),
+        np.concatenate([np.zeros(0, np.int64)] + [p.side for p in parts]),
+        np.concatenate(
+            [np.zeros(0, np.int64)]
+            + [np.where(p.pair >= 0, p.pair + o, -1) for p, o in zip(parts, offsets, strict=False)]
+        ),
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -303,74 +319,30 @@ class LinearMPC:
 
     def _stage_rows(self, k: int) -> StageRows:
         nx, nu, N = self.nx, self.nu, self.horizon
-        blocks: list[
-            tuple[FloatArray, FloatArray, FloatArray, list[str], list[int], list[int]]
-        ] = []
+        parts = []
         if k >= 1:
-            S, lim, names, sides, pairs = _box_rows(
-                self.state_lower, self.state_upper, self._names("state")
-            )
-            blocks.append((S, np.zeros((S.shape[0], nu)), lim, names, sides, pairs))
+            names = self._names("state")
+            parts.append(_box_rows(k, self.state_lower, self.state_upper, names, True, nx, nu))
         if k < N:
-            S, lim, names, sides, pairs = _box_rows(
-                self.input_lower, self.input_upper, self._names("input")
+            names = self._names("input")
+            parts.append(_box_rows(k, self.input_lower, self.input_upper, names, False, nx, nu))
+        if k < N and self.e is not None:
+            assert self.C is not None and self.D is not None
+            keep = np.any(self.D != 0, axis=1) if k == 0 else np.ones(len(self.e), dtype=bool)
+            names = tuple(
+                n for n, kept in zip(self._names("constraint"), keep, strict=True) if kept
             )
-            blocks.append((np.zeros((S.shape[0], nx)), S, lim, names, sides, pairs))
-            if self.e is not None:
-                assert self.C is not None and self.D is not None
-                keep = np.ones(len(self.e), dtype=bool) if k > 0 else np.any(self.D != 0, axis=1)
-                count = int(keep.sum())
-                blocks.append(
-                    (
-                        self.C[keep],
-                        self.D[keep],
-                        self.e[keep],
-                        [
-                            n
-                            for n, kept in zip(self._names("constraint"), keep, strict=True)
-                            if kept
-                        ],
-                        [0] * count,
-                        [-1] * count,
-                    )
-                )
-        Sx, Su, e = [], [], []
-        quantity: list[str] = []
-        side: list[int] = []
-        pair: list[int] = []
-        for bx, bu, be, bnames, bside, bpair in blocks:
-            offset = len(quantity)
-            Sx.append(bx)
-            Su.append(bu)
-            e.append(be)
-            quantity += bnames
-            side += bside
-            pair += [p + offset if p >= 0 else -1 for p in bpair]
-        return StageRows(
-            stage=k,
-            Sx=np.vstack(Sx) if Sx else np.zeros((0, nx)),
-            Su=np.vstack(Su) if Su else np.zeros((0, nu)),
-            e=np.concatenate(e) if e else np.zeros(0),
-            quantity=tuple(quantity),
-            side=np.array(side, dtype=np.int64),
-            pair=np.array(pair, dtype=np.int64),
-        )
+            no_pair = np.full(len(names), -1, dtype=np.int64)
+            parts.append(
+                StageRows(k, self.C[keep], self.D[keep], self.e[keep], names, 0 * no_pair, no_pair)
+            )
+        return _concat(k, parts, nx, nu)
 
     def rows(self) -> RowMetadata:
         """Metadata of the inequality rows (the same for both forms)."""
-        stage: list[int] = []
-        quantity: list[str] = []
-        side: list[int] = []
-        pair: list[int] = []
-        offset = 0
-        for block in self._stages:
-            r = len(block.quantity)
-            stage += [block.stage] * r
-            quantity += block.quantity
-            side += block.side.tolist()
-            pair += [p + offset if p >= 0 else -1 for p in block.pair.tolist()]
-            offset += r
-        return RowMetadata(np.array(stage), tuple(quantity), np.array(side), np.array(pair))
+        every = _concat(-1, list(self._stages), self.nx, self.nu)
+        stage = np.concatenate([np.full(len(b.e), b.stage) for b in self._stages])
+        return RowMetadata(stage, every.quantity, every.side, every.pair)
 
     def prediction_matrices(self) -> tuple[FloatArray, FloatArray]:
         """``(Φ, Ψ)`` with ``(x_1..x_N) = Φ x0 + Ψ U``: shapes ``(N nx, nx)``, ``(N nx, N nu)``."""
