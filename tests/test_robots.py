@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ from tmpc.mpc import lqr
 from tmpc.qp import QP
 from tmpc.robots import ROBOTS, Robot, load
 from tmpc.robots.atlas import JOINTS
+from tmpc.robots.atlas_dynamics import build_tree
 from tmpc.robots.upkie import whlipbal_config
 from tmpc.solvers.daqp_ import DaqpAdapter
 
@@ -140,13 +142,20 @@ def test_atlas_rigid_body_model_reproduces_export(robots: dict[str, Robot]) -> N
     np.testing.assert_allclose(K, ex.gain, rtol=0, atol=1e-8 * np.abs(ex.gain).max())
     KB = -ex.A[29:, :29]
     np.testing.assert_allclose(K @ robot.B, KB, rtol=0, atol=1e-8 * np.abs(KB).max())  # type: ignore[attr-defined]
-    np.testing.assert_allclose(robot.torque_limits[[0, 6, 28]], [360.0, 106.0, 25.0])  # type: ignore[attr-defined]
 
 
 def test_atlas_joint_order_is_the_urdf_breadth_first_order(robots: dict[str, Robot]) -> None:
-    bodies = robots["atlas"].model.bodies  # type: ignore[attr-defined]
+    """The export's joint order is the breadth-first order from the left foot (URDF efforts)."""
+    urdf = data_or_skip("atlas", "atlas_all.urdf")
+    bodies = build_tree(urdf, "l_foot")
     assert tuple(b.joint for b in bodies) == JOINTS
-    assert [b.parent for b in bodies[:7]] == [-1, 0, 1, 2, 3, 4, 5]
+    assert [b.parent for b in bodies[:8]] == [-1, 0, 1, 2, 3, 4, 5, 5]
+    effort = {
+        joint.get("name"): float(joint.find("limit").get("effort"))  # type: ignore[union-attr]
+        for joint in ET.parse(urdf).getroot().findall("joint")
+    }
+    limits = robots["atlas"].torque_limits  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(limits, [effort[j] for j in JOINTS])
 
 
 # ----------------------------------------------------------- every robot
@@ -262,4 +271,7 @@ def test_bad_inputs_raise(tmp_path: Path) -> None:
             robot.sample(n, seed=0)
     with pytest.raises(InvalidParameterError, match="shape"):
         robot.theta(np.zeros(3))
+    with pytest.raises(InvalidParameterError, match="target ground velocity"):
+        robot.theta(np.zeros(4), np.zeros(2))
+    np.testing.assert_array_equal(robot.theta(np.ones(4), 0.5), [1, 1, 1, 1, 0.5])
     assert tmpc.robots.config_class("upkie").__name__ == "UpkieConfig"

@@ -35,7 +35,12 @@ of 58 × 58 and 58 × 29 unknowns: underdetermined), so no dynamics can be
 derived from it. :mod:`tmpc.robots.atlas_dynamics` implements the
 foot-rooted rigid-body model of the URDF (recursive Newton-Euler and
 composite rigid bodies, RK4) for :meth:`Atlas.step`; its linearisation is
-checked against the export's :math:`K` in the tests.
+checked against the export's :math:`K` in the tests (gravity torques equal
+``u_ref`` to 1e-13, the LQR gain of its :math:`(A_d, B_d)` equals the
+export's to 1e-11 relative). A library such as pinocchio (``pip install pin``)
+would root the URDF's tree at the pelvis; the foot-rooted tree, with the
+joints between foot and pelvis flipped, is what this module builds, with no
+dependency beyond NumPy.
 """
 
 from __future__ import annotations

@@ -146,8 +146,12 @@ class Body:
     inertia: FloatArray
 
 
-def build_tree(urdf: Path, root: str, order: Sequence[str]) -> list[Body]:
-    """The bodies of ``urdf`` re-rooted at link ``root``, indexed like ``order`` (joint names)."""
+def build_tree(urdf: Path, root: str, order: Sequence[str] | None = None) -> list[Body]:
+    """The bodies of ``urdf`` re-rooted at link ``root``.
+
+    Indexed like ``order`` (joint names) when given, else in the breadth-first
+    order of the traversal (children in URDF order).
+    """
     try:
         robot = ET.parse(urdf).getroot()
     except (OSError, ET.ParseError) as error:
@@ -196,6 +200,7 @@ def build_tree(urdf: Path, root: str, order: Sequence[str]) -> list[Body]:
         if index >= 0 and name not in raw[index]["links"]:
             raw[index]["links"].append(name)
     position = {body["joint"]: i for i, body in enumerate(raw)}
+    order = [body["joint"] for body in raw] if order is None else list(order)
     if sorted(position) != sorted(order):
         raise DataNotFoundError(
             f"{urdf} has the joints {sorted(position)}, expected {sorted(order)}: "
@@ -205,7 +210,7 @@ def build_tree(urdf: Path, root: str, order: Sequence[str]) -> list[Body]:
     for name in order:
         body = raw[position[name]]
         inertia = sum(_link_inertia(links[ln], T_body_link[ln]) for ln in body["links"])
-        parent_index = -1 if body["parent"] < 0 else list(order).index(raw[body["parent"]]["joint"])
+        parent_index = -1 if body["parent"] < 0 else order.index(raw[body["parent"]]["joint"])
         axis = body["axis"] / np.linalg.norm(body["axis"])
         bodies.append(Body(name, parent_index, body["X_tree"], axis, np.asarray(inertia)))
     if any(b.parent >= i for i, b in enumerate(bodies)):

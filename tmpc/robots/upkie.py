@@ -232,8 +232,12 @@ class Upkie(Robot):
         x = np.asarray(state, dtype=float)
         if x.shape != (4,):
             raise InvalidParameterError(f"upkie state has shape {x.shape}, expected (4,)")
-        v = 0.0 if reference is None else float(np.asarray(reference, dtype=float).reshape(()))
-        return np.concatenate([x, [v]])
+        v = 0.0 if reference is None else np.asarray(reference, dtype=float)
+        if np.size(v) != 1:
+            raise InvalidParameterError(
+                f"upkie reference is one target ground velocity (m/s), got shape {np.shape(v)}"
+            )
+        return np.concatenate([x, np.ravel(v)])
 
     def first_input(self, z: ArrayLike, theta: ArrayLike) -> FloatArray:
         """The ground acceleration of the first stage (m/s²)."""
