@@ -1,0 +1,1 @@
+"""Benchmarks behind ``tmpc bench ...``: each module exposes ``add_arguments`` and ``run``."""
