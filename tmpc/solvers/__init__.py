@@ -63,10 +63,16 @@ _loaded = False
 def _load_adapters() -> None:
     # Importing an adapter module registers it; the backends themselves are
     # imported lazily inside each adapter, so a missing backend costs nothing.
+    # An adapter file that does not exist (yet) is simply not registered; any
+    # other import error inside an adapter propagates.
     global _loaded
     if not _loaded:
         for module in _ADAPTER_MODULES:
-            importlib.import_module(module)
+            try:
+                importlib.import_module(module)
+            except ModuleNotFoundError as error:
+                if error.name != module:
+                    raise
         _loaded = True
 
 

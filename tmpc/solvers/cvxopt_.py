@@ -1,0 +1,136 @@
+r"""CVXOPT (primal-dual interior point, ``solvers.qp`` → ``coneqp``), called directly.
+
+CVXOPT solves :math:`\min \tfrac12 x^\top P x + q^\top x` s.t. ``G x + s = h``,
+``s >= 0``, ``A x = b`` — tmpc's form as it is, so no conversion beyond dense
+``cvxopt.matrix`` copies. Its duals ``z`` (of ``G``) and ``y`` (of ``A``)
+satisfy ``P x + q + Gᵀz + Aᵀy = 0`` with ``z >= 0``: they are tmpc's ``y`` and
+``y_eq`` unchanged.
+
+Warm start (checked with cvxopt 1.3.3, ``coneprog.coneqp``): ``initvals``
+is consumed — ``x``, the slack ``s`` and the duals ``z``, ``y`` replace the
+default starting point (``x = 0``, ``s = z = 1``). qpsolvers passes only
+``x``, which *increases* the iteration count because ``s`` stays at 1; this
+adapter passes ``x`` with its slack ``s = max(h - G x, ε)`` and, when
+``warm_start.y`` is given, ``z = max(y, ε)`` (the cone interior).
+``uses_primal_start`` and ``uses_dual_start`` are true; there is no working
+set.
+
+``coneqp`` has no infeasibility or unboundedness detection: it returns
+``"unknown"`` or raises ``ValueError`` (singular KKT system). The adapter
+then asks :func:`tmpc.solvers.support.diagnose_failure` (two small LPs) which
+it is; that time is included in ``solve_time``.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from tmpc.qp import QP
+from tmpc.solvers.base import (
+    STATUS_FAILED,
+    STATUS_MAX_ITER,
+    STATUS_OPTIMAL,
+    Solution,
+    SolverAdapter,
+    WarmStart,
+    register,
+)
+from tmpc.solvers.support import diagnose_failure
+
+#: Smallest slack / dual handed to CVXOPT in a warm start (it needs the interior).
+INTERIOR_MARGIN = 1e-8
+
+
+def _initial_values(qp: QP, warm_start: WarmStart | None, matrix: Any) -> dict[str, Any] | None:
+    if warm_start is None or (warm_start.x is None and warm_start.y is None):
+        return None
+    values: dict[str, Any] = {}
+    scale = max(float(np.abs(qp.h).max(initial=0.0)), 1.0)
+    if warm_start.x is not None:
+        values["x"] = matrix(np.asarray(warm_start.x, dtype=float))
+        if qp.m:
+            slack = np.maximum(qp.h - qp.G @ warm_start.x, INTERIOR_MARGIN * scale)
+            values["s"] = matrix(slack)
+    if warm_start.y is not None and qp.m:
+        values["z"] = matrix(np.maximum(np.asarray(warm_start.y, dtype=float), INTERIOR_MARGIN))
+    return values
+
+
+@register
+class CvxoptAdapter(SolverAdapter):
+    """CVXOPT's ``solvers.qp`` with dense matrices, silent."""
+
+    name = "cvxopt"
+    module = "cvxopt"
+    install_hint = "pip install cvxopt"
+    uses_primal_start = True
+    uses_dual_start = True
+    # CVXOPT's defaults are abstol 1e-7, reltol 1e-6, feastol 1e-7; one decade
+    # tighter certifies every conformance problem at the default profile.
+    default_settings: ClassVar[dict[str, Any]] = {
+        "abstol": 1e-8,
+        "reltol": 1e-8,
+        "feastol": 1e-8,
+        "maxiters": 100,
+    }
+
+    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        from cvxopt import matrix, solvers
+
+        start = time.perf_counter()
+        args = [matrix(qp.P), matrix(qp.q)]
+        constraints: dict[str, Any] = {}
+        if qp.m:
+            constraints["G"], constraints["h"] = matrix(qp.G), matrix(qp.h)
+        if qp.A is not None:
+            assert qp.b is not None
+            constraints["A"], constraints["b"] = matrix(qp.A), matrix(qp.b)
+        initvals = _initial_values(qp, warm_start, matrix)
+        options = {**settings, "show_progress": False}
+        setup_time = time.perf_counter() - start
+        start = time.perf_counter()
+        try:
+            result = solvers.qp(*args, initvals=initvals, options=options, **constraints)
+        except (ValueError, ArithmeticError) as error:
+            return self._failed(qp, f"{type(error).__name__}: {error}", start, setup_time)
+        solve_time = time.perf_counter() - start
+        raw = str(result["status"])
+        iterations = int(result.get("iterations", -1))
+        if raw != "optimal":
+            limit = iterations >= int(options.get("maxiters", 100))
+            failed = self._failed(qp, raw, start, setup_time, STATUS_MAX_ITER if limit else None)
+            failed.iterations = iterations
+            return failed
+        return Solution(
+            x=np.array(result["x"]).ravel(),
+            y=np.array(result["z"]).ravel() if qp.m else np.zeros(0),
+            y_eq=np.array(result["y"]).ravel() if qp.p else None,
+            status=STATUS_OPTIMAL,
+            solver=self.name,
+            iterations=iterations,
+            setup_time=setup_time,
+            solve_time=solve_time,
+            warm_start_used=initvals is not None,
+            raw_status=raw,
+        )
+
+    def _failed(
+        self, qp: QP, raw: str, start: float, setup_time: float, fallback: str | None = None
+    ) -> Solution:
+        diagnosis = diagnose_failure(qp)
+        status = diagnosis or fallback or STATUS_FAILED
+        if diagnosis:
+            raw = f"{raw}; diagnosed {diagnosis} by a linear program"
+        return Solution(
+            x=None,
+            y=None,
+            y_eq=None,
+            status=status,
+            solver=self.name,
+            setup_time=setup_time,
+            solve_time=time.perf_counter() - start,
+            raw_status=raw,
+        )

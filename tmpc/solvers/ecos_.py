@@ -1,0 +1,195 @@
+r"""ECOS (conic interior point), with tmpc's own QP → SOCP reformulation.
+
+ECOS solves ``min cᵀv`` s.t. ``A v = b``, ``h - G v ∈ K`` with ``K`` a product
+of the non-negative orthant and second-order cones. A QP becomes such a
+problem through a factor ``F`` of the Hessian, ``P = FᵀF`` (``Lᵀ`` of a
+Cholesky factor when ``P`` is positive definite, otherwise
+``diag(√λ) Vᵀ`` over its positive eigenvalues, so a singular ``P`` works too).
+Write ``q = Fᵀw + q⊥`` (``w`` least squares, ``q⊥`` in the null space of
+``P``); then ``½xᵀPx + qᵀx = ½‖Fx + w‖² + q⊥ᵀx - ½‖w‖²``.
+
+* ``q⊥ = 0`` (always when ``P`` is definite): the QP has the minimiser of
+  ``‖Fx + w‖``, one second-order cone of size ``rank(P) + 1``::
+
+      min s  s.t.  ‖F x + w‖ ≤ s,  G x ≤ h,  A x = b.
+
+  The norm problem's multipliers are the QP's divided by ``s* = ‖Fx* + w‖``
+  (compare the two Lagrangians' stationarity in ``x``), so the adapter
+  multiplies them by ``s*``.
+* otherwise the epigraph of the square, a rotated cone written as an
+  ordinary one through ``(t + ½)² - (t - ½)² = 2t``::
+
+      min t + q⊥ᵀx  s.t.  ‖(F x + w, t - ½)‖ ≤ t + ½,  G x ≤ h,  A x = b,
+
+  whose multipliers are the QP's.
+
+Centring by ``w`` matters: on qpbenchmark's WHLIPBAL problems the plain
+``min t + qᵀx, ½‖Fx‖² ≤ t`` form certifies 30 of 62 conformance problems at
+the default profile, the centred epigraph 54, the norm form 62 (measured with
+ECOS 2.0.14, default tolerances).
+
+Duals: ECOS's optimality conditions read ``c + Aᵀy + Gᵀz = 0``, ``z ∈ K``;
+the orthant part of ``z`` multiplies the rows ``G x <= h`` (tmpc's ``y >= 0``
+after the scaling above) and ``y`` is ``y_eq`` with tmpc's sign.
+
+ECOS has no warm start at all (the Python ``ecos.solve`` takes none):
+``uses_primal_start`` is false. Exit flag 10 (optimal within the reduced
+"inaccurate" tolerances) is reported as optimal and left to certification.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from tmpc.qp import QP
+from tmpc.solvers.base import (
+    STATUS_FAILED,
+    STATUS_INFEASIBLE,
+    STATUS_MAX_ITER,
+    STATUS_OPTIMAL,
+    STATUS_UNBOUNDED,
+    Solution,
+    SolverAdapter,
+    WarmStart,
+    register,
+)
+
+#: Eigenvalues below this times the largest are treated as zero in ``F``.
+RANK_TOLERANCE = 1e-12
+#: ``q⊥`` below this (relative to ``|q|``) counts as zero: the norm form applies.
+NULL_TOLERANCE = 1e-12
+_STATUS = {
+    0: STATUS_OPTIMAL,
+    10: STATUS_OPTIMAL,
+    1: STATUS_INFEASIBLE,
+    11: STATUS_INFEASIBLE,
+    2: STATUS_UNBOUNDED,
+    12: STATUS_UNBOUNDED,
+    -1: STATUS_MAX_ITER,
+}
+
+
+def hessian_factor(
+    P: NDArray[np.float64], q: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(F, w, q⊥)`` with ``FᵀF = P`` and ``q = Fᵀw + q⊥``, ``P q⊥ = 0``.
+
+    Only the block of rows/columns of ``P`` that are not identically zero is
+    factored (MPC Hessians often leave slack or force variables uncosted).
+    """
+    n = P.shape[0]
+    support = np.flatnonzero(np.any(P != 0.0, axis=0))
+    q_perp = q.copy()
+    if support.size == 0:
+        return np.zeros((0, n)), np.zeros(0), q_perp
+    block = P[np.ix_(support, support)]
+    q_block = q[support]
+    try:
+        L = scipy.linalg.cholesky(block, lower=True, check_finite=False)
+        factor = L.T
+        w = scipy.linalg.solve_triangular(L, q_block, lower=True, check_finite=False)
+        q_perp[support] = 0.0
+    except np.linalg.LinAlgError:
+        values, vectors = np.linalg.eigh(block)
+        keep = values > RANK_TOLERANCE * max(float(values[-1]), 0.0)
+        root = np.sqrt(values[keep])
+        projection = vectors[:, keep].T @ q_block
+        factor = root[:, None] * vectors[:, keep].T
+        w = projection / root
+        q_perp[support] = q_block - vectors[:, keep] @ projection
+    F = np.zeros((factor.shape[0], n))
+    F[:, support] = factor
+    return F, w, q_perp
+
+
+def socp_data(
+    qp: QP,
+) -> tuple[NDArray[np.float64], sp.csc_matrix, NDArray[np.float64], dict[str, Any], bool]:
+    """``(c, G, h, dims, norm_form)`` of the SOCP over ``v = (x, s)`` (module docstring)."""
+    n, m = qp.n, qp.m
+    F, w, q_perp = hessian_factor(qp.P, qp.q)
+    rank = F.shape[0]
+    norm_form = float(np.abs(q_perp).max(initial=0.0)) <= NULL_TOLERANCE * max(
+        float(np.abs(qp.q).max(initial=0.0)), 1.0
+    )
+    c = np.append(np.zeros(n) if norm_form else q_perp, 1.0)
+    if norm_form:  # s >= ||F x + w||: cone rows (s, F x + w)
+        head = sp.csc_matrix(([-1.0], ([0], [n])), shape=(1, n + 1))
+        head_h = np.zeros(1)
+    else:  # t + 1/2 >= ||(F x + w, t - 1/2)||: cone rows (t + 1/2, t - 1/2, F x + w)
+        head = sp.csc_matrix(([-1.0, -1.0], ([0, 1], [n, n])), shape=(2, n + 1))
+        head_h = np.array([0.5, -0.5])
+    blocks = [
+        sp.hstack([sp.csc_matrix(qp.G), sp.csc_matrix((m, 1))]),
+        head,
+        sp.hstack([sp.csc_matrix(-F), sp.csc_matrix((rank, 1))]),
+    ]
+    G = sp.vstack(blocks, format="csc")
+    h = np.concatenate([qp.h, head_h, w])
+    return c, G, h, {"l": m, "q": [rank + head_h.size], "e": 0}, norm_form
+
+
+@register
+class EcosAdapter(SolverAdapter):
+    """ECOS on tmpc's second-order-cone form of the QP."""
+
+    name = "ecos"
+    module = "ecos"
+    install_hint = "pip install ecos"
+    # ECOS's own defaults (feastol = abstol = reltol = 1e-8, 100 iterations)
+    # certify at the default profile; they are spelled out to be explicit.
+    default_settings: ClassVar[dict[str, Any]] = {
+        "feastol": 1e-8,
+        "abstol": 1e-8,
+        "reltol": 1e-8,
+        "max_iters": 100,
+    }
+
+    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        import ecos
+
+        start = time.perf_counter()
+        c, G, h, dims, norm_form = socp_data(qp)
+        equality: tuple[Any, ...] = ()
+        if qp.A is not None:
+            A = sp.hstack([sp.csc_matrix(qp.A), sp.csc_matrix((qp.p, 1))], format="csc")
+            equality = (A, qp.b)
+        setup_time = time.perf_counter() - start
+        start = time.perf_counter()
+        try:
+            result = ecos.solve(c, G, h, dims, *equality, verbose=False, **settings)
+        except (ValueError, TypeError, ArithmeticError) as error:
+            return Solution(
+                None,
+                None,
+                None,
+                STATUS_FAILED,
+                self.name,
+                setup_time=setup_time,
+                solve_time=time.perf_counter() - start,
+                raw_status=f"{type(error).__name__}: {error}",
+            )
+        solve_time = time.perf_counter() - start
+        info = result["info"]
+        flag = int(info["exitFlag"])
+        status = _STATUS.get(flag, STATUS_FAILED)
+        optimal = status == STATUS_OPTIMAL
+        # norm form: the QP's multipliers are the norm problem's times s* = ||F x* + w||
+        scale = float(result["x"][qp.n]) if optimal and norm_form else 1.0
+        return Solution(
+            x=np.asarray(result["x"][: qp.n], dtype=float) if optimal else None,
+            y=scale * np.asarray(result["z"][: qp.m], dtype=float) if optimal else None,
+            y_eq=scale * np.asarray(result["y"], dtype=float) if optimal and qp.p else None,
+            status=status,
+            solver=self.name,
+            iterations=int(info.get("iter", -1)),
+            setup_time=setup_time,
+            solve_time=solve_time,
+            raw_status=f"{flag}: {info.get('infostring', '')}",
+        )

@@ -1,0 +1,233 @@
+r"""HiGHS (active-set QP solver), called directly through ``highspy``.
+
+HiGHS solves ``min ½xᵀQx + cᵀx`` s.t. ``L <= A x <= U``, ``l <= x <= u`` with
+the Hessian's lower triangle in CSC. tmpc's one-sided rows go in the
+two-sided form (:func:`tmpc.solvers.twosided.to_two_sided`: single-variable
+rows become column bounds, ``±g`` pairs one ranged row), equalities are rows
+with ``L = U = b``. Setting ``form="one_sided"`` passes ``G z <= h`` as it is
+instead (for comparisons).
+
+Duals: HiGHS's row and column duals are ``≤ 0`` when an upper limit binds
+(``c + Qx - Aᵀρ - κ = 0``), so the signed multipliers in the DAQP convention
+of :class:`~tmpc.solvers.twosided.TwoSidedForm` are ``-ρ`` and ``-κ``.
+
+Warm start (checked with highspy 1.16.0): ``setSolution`` alone is ignored
+by the QP solver (same iteration count); the QP solver hot-starts only when
+``qp_allow_hot_start`` is on and *both* a primal point and a valid basis are
+set. The adapter therefore uses ``warm_start.x`` with a basis whose nonbasic
+(active) constraints are the guessed working set (or, without one, the rows
+tight at ``x``), keeping only constraints that hold with equality at ``x``:
+HiGHS trusts the pair, and an inconsistent one (tested: ``x = 0`` with the
+true basis) returns a wrong point with status optimal. A hot start that does
+not end optimal is retried cold. ``uses_primal_start`` and
+``uses_working_set`` are true; without ``x`` nothing is consumed, nor when
+the model has no rows at all (only column bounds: the hot start then changes
+neither the iterations nor the answer, so it is not passed).
+
+Silence: ``output_flag = False`` on each instance; the banner HiGHS prints
+when the first instance of a process is built is swallowed at fd level.
+``qp_regularization_value`` (``1e-7`` added to the Hessian by default) is set
+to 0, which certifies the LIPMWALK problems that the regularised Hessian
+misses at the default profile.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from tmpc.qp import QP
+from tmpc.solvers.base import (
+    STATUS_FAILED,
+    STATUS_INFEASIBLE,
+    STATUS_MAX_ITER,
+    STATUS_OPTIMAL,
+    STATUS_UNBOUNDED,
+    Solution,
+    SolverAdapter,
+    WarmStart,
+    register,
+)
+from tmpc.solvers.support import lower_csc, one_sided_form, pop_form, silenced
+from tmpc.solvers.twosided import TwoSidedForm, to_two_sided
+
+#: Relative slack under which a constraint counts as tight at the warm-start point.
+TIGHT_TOLERANCE = 1e-9
+
+
+def _status_map(highspy: Any) -> dict[Any, str]:
+    status = highspy.HighsModelStatus
+    return {
+        status.kOptimal: STATUS_OPTIMAL,
+        status.kInfeasible: STATUS_INFEASIBLE,
+        status.kUnbounded: STATUS_UNBOUNDED,
+        status.kUnboundedOrInfeasible: STATUS_UNBOUNDED,
+        status.kIterationLimit: STATUS_MAX_ITER,
+        status.kTimeLimit: STATUS_MAX_ITER,
+    }
+
+
+def _model(highspy: Any, qp: QP, form: TwoSidedForm) -> Any:
+    n, inf = qp.n, highspy.kHighsInf
+    rows = form.C if qp.A is None else np.vstack([form.C, qp.A])
+    lower = np.concatenate([form.l, qp.b if qp.p else np.zeros(0)])
+    upper = np.concatenate([form.u, qp.b if qp.p else np.zeros(0)])
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = n, rows.shape[0]
+    lp.col_cost_ = qp.q
+    lp.col_lower_ = np.maximum(form.lb, -inf) if form.n_bounds else np.full(n, -inf)
+    lp.col_upper_ = np.minimum(form.ub, inf) if form.n_bounds else np.full(n, inf)
+    lp.row_lower_, lp.row_upper_ = np.maximum(lower, -inf), np.minimum(upper, inf)
+    matrix = sp.csc_matrix(rows)
+    lp.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+    lp.a_matrix_.num_col_, lp.a_matrix_.num_row_ = n, rows.shape[0]
+    lp.a_matrix_.start_, lp.a_matrix_.index_ = matrix.indptr, matrix.indices
+    lp.a_matrix_.value_ = matrix.data
+    hessian = highspy.HighsHessian()
+    lower_triangle = lower_csc(qp.P)
+    hessian.dim_, hessian.format_ = n, highspy.HessianFormat.kTriangular
+    hessian.start_, hessian.index_ = lower_triangle.indptr, lower_triangle.indices
+    hessian.value_ = lower_triangle.data
+    model = highspy.HighsModel()
+    model.lp_, model.hessian_ = lp, hessian
+    return model
+
+
+def _hot_start(highspy: Any, qp: QP, form: TwoSidedForm, warm_start: WarmStart) -> tuple[Any, Any]:
+    """``(HighsSolution, HighsBasis)`` consistent with ``warm_start.x`` (see module doc)."""
+    assert warm_start.x is not None
+    x = np.asarray(warm_start.x, dtype=float)
+    slack = qp.h - qp.G @ x
+    tight = np.abs(slack) <= TIGHT_TOLERANCE * np.maximum(np.abs(qp.h), 1.0)
+    guess = tight if warm_start.active is None else tight & warm_start.active
+    side = form.working_set(guess)
+    status = highspy.HighsBasisStatus
+    names = np.array([status.kBasic, status.kUpper, status.kLower], dtype=object)
+    n_bounds = form.n_bounds
+    col = names[side[:n_bounds]] if n_bounds else np.full(qp.n, status.kBasic, dtype=object)
+    row = list(names[side[n_bounds:]]) + [status.kUpper] * qp.p
+    basis = highspy.HighsBasis()
+    basis.col_status, basis.row_status, basis.valid = list(col), row, True
+    solution = highspy.HighsSolution()
+    solution.col_value = list(x)
+    row_value = form.C @ x
+    solution.row_value = list(row_value) + (list(qp.A @ x) if qp.A is not None else [])
+    solution.value_valid = True
+    return solution, basis
+
+
+@register
+class HighsAdapter(SolverAdapter):
+    """HiGHS's QP solver through ``highspy``, silent, on the two-sided form."""
+
+    name = "highs"
+    module = "highspy"
+    install_hint = "pip install highspy"
+    uses_primal_start = True
+    uses_working_set = True
+    default_settings: ClassVar[dict[str, Any]] = {
+        "form": "two_sided",
+        "qp_regularization_value": 0.0,
+        "primal_feasibility_tolerance": 1e-9,
+        "dual_feasibility_tolerance": 1e-9,
+        # a guard: on a singular Hessian HiGHS can cycle (seen on QUADCMPC with a
+        # 1e-9 regularisation); qpbenchmark's MPC problems need < 600 iterations
+        "qp_iteration_limit": 10_000,
+    }
+
+    def __init__(self) -> None:
+        import highspy
+
+        with silenced():  # the once-per-process banner
+            highspy.Highs()
+
+    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        import highspy
+
+        layout, options = pop_form(settings, "two_sided")
+        start = time.perf_counter()
+        form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
+        model = _model(highspy, qp, form)
+        # HiGHS ignores a hot start when the model has no rows (only column
+        # bounds): same iterations and answer for any x (tested on WHLIPBAL0)
+        rows = form.n_general + qp.p
+        hot = warm_start is not None and warm_start.x is not None and rows > 0
+        setup_time = time.perf_counter() - start
+        highs, setup, solve_time = self._run(highspy, qp, form, model, options, warm_start, hot)
+        setup_time += setup
+        status = _status_map(highspy).get(highs.getModelStatus(), STATUS_FAILED)
+        if hot and status != STATUS_OPTIMAL:
+            hot = False
+            highs, setup, cold_time = self._run(highspy, qp, form, model, options, None, False)
+            setup_time += setup
+            solve_time += cold_time
+            status = _status_map(highspy).get(highs.getModelStatus(), STATUS_FAILED)
+        return self._solution(highs, qp, form, status, setup_time, solve_time, hot)
+
+    def _run(
+        self,
+        highspy: Any,
+        qp: QP,
+        form: TwoSidedForm,
+        model: Any,
+        options: dict[str, Any],
+        warm_start: WarmStart | None,
+        hot: bool,
+    ) -> tuple[Any, float, float]:
+        """A fresh HiGHS instance on ``model``: ``(highs, setup seconds, run seconds)``."""
+        start = time.perf_counter()
+        highs = highspy.Highs()
+        highs.setOptionValue("output_flag", False)
+        for key, value in options.items():
+            highs.setOptionValue(key, value)
+        highs.passModel(model)
+        if hot:
+            assert warm_start is not None
+            solution, basis = _hot_start(highspy, qp, form, warm_start)
+            highs.setOptionValue("qp_allow_hot_start", True)
+            highs.setSolution(solution)
+            highs.setBasis(basis)
+        setup_time = time.perf_counter() - start
+        start = time.perf_counter()
+        highs.run()
+        return highs, setup_time, time.perf_counter() - start
+
+    def _solution(
+        self,
+        highs: Any,
+        qp: QP,
+        form: TwoSidedForm,
+        status: str,
+        setup_time: float,
+        solve_time: float,
+        hot: bool,
+    ) -> Solution:
+        iterations = int(highs.getInfo().qp_iteration_count)
+        raw = highs.modelStatusToString(highs.getModelStatus())
+        if status != STATUS_OPTIMAL:
+            return Solution(
+                None, None, None, status, self.name, iterations, setup_time, solve_time, hot, raw
+            )
+        result = highs.getSolution()
+        row_dual = -np.asarray(result.row_dual, dtype=float)
+        col_dual = -np.asarray(result.col_dual, dtype=float)
+        n_general = form.n_general
+        signed: NDArray[np.float64] = np.concatenate(
+            [col_dual if form.n_bounds else np.zeros(0), row_dual[:n_general]]
+        )
+        return Solution(
+            x=np.asarray(result.col_value, dtype=float),
+            y=form.row_duals(signed),
+            y_eq=row_dual[n_general:].copy() if qp.p else None,
+            status=status,
+            solver=self.name,
+            iterations=iterations,
+            setup_time=setup_time,
+            solve_time=solve_time,
+            warm_start_used=hot,
+            raw_status=raw,
+        )

@@ -1,0 +1,128 @@
+r"""PIQP (proximal interior point), called directly through ``piqp.DenseSolver``.
+
+PIQP solves ``min ½xᵀPx + cᵀx`` s.t. ``A x = b``, ``h_l <= G x <= h_u``,
+``x_l <= x <= x_u`` natively, so tmpc's rows go in the two-sided form
+(:func:`tmpc.solvers.twosided.to_two_sided`); ``form="one_sided"`` passes
+``G z <= h`` with ``h_l = -inf`` instead (for comparisons). The dense solver
+is used: tmpc's MPC QPs are condensed and small.
+
+Duals: PIQP's stationarity is
+``Px + c + Aᵀy + Gᵀ(z_u - z_l) + (z_bu - z_bl) = 0`` with every ``z >= 0``,
+so ``z_u - z_l`` and ``z_bu - z_bl`` are the signed multipliers of the
+two-sided form (positive when the upper side binds) and ``y`` is ``y_eq``.
+
+Warm start (checked with piqp 0.7.0): ``DenseSolver.solve()`` takes no
+starting point and the Python API exposes none, so nothing is consumed;
+qpsolvers likewise drops ``initvals`` for PIQP.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from tmpc.qp import QP
+from tmpc.solvers.base import (
+    STATUS_FAILED,
+    STATUS_INFEASIBLE,
+    STATUS_MAX_ITER,
+    STATUS_OPTIMAL,
+    STATUS_UNBOUNDED,
+    Solution,
+    SolverAdapter,
+    WarmStart,
+    register,
+)
+from tmpc.solvers.support import one_sided_form, pop_form
+from tmpc.solvers.twosided import to_two_sided
+
+
+def _status_map(piqp: Any) -> dict[Any, str]:
+    return {
+        piqp.PIQP_SOLVED: STATUS_OPTIMAL,
+        piqp.PIQP_PRIMAL_INFEASIBLE: STATUS_INFEASIBLE,
+        piqp.PIQP_DUAL_INFEASIBLE: STATUS_UNBOUNDED,
+        piqp.PIQP_MAX_ITER_REACHED: STATUS_MAX_ITER,
+    }
+
+
+@register
+class PiqpAdapter(SolverAdapter):
+    """PIQP's dense solver on the two-sided form, silent."""
+
+    name = "piqp"
+    module = "piqp"
+    install_hint = "pip install piqp"
+    # PIQP's defaults (eps_abs 1e-8, eps_rel 1e-9, duality-gap check on)
+    # certify at the default profile; spelled out to be explicit.
+    default_settings: ClassVar[dict[str, Any]] = {
+        "form": "two_sided",
+        "eps_abs": 1e-8,
+        "eps_rel": 1e-9,
+        "max_iter": 250,
+    }
+
+    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        import piqp
+
+        layout, options = pop_form(settings, "two_sided")
+        start = time.perf_counter()
+        form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
+        solver = piqp.DenseSolver()
+        solver.settings.verbose = False
+        solver.settings.compute_timings = False
+        for key, value in options.items():
+            setattr(solver.settings, key, value)
+        bounds: dict[str, Any] = {}
+        if form.n_bounds:
+            bounds = {"x_l": form.lb, "x_u": form.ub}
+        general: dict[str, Any] = {}
+        if form.n_general:
+            general = {"G": np.asfortranarray(form.C), "h_l": form.l, "h_u": form.u}
+        equality: dict[str, Any] = {}
+        if qp.A is not None:
+            equality = {"A": np.asfortranarray(qp.A), "b": qp.b}
+        try:
+            solver.setup(np.asfortranarray(qp.P), qp.q, **equality, **general, **bounds)
+        except (ValueError, RuntimeError) as error:
+            return self._failed(error, time.perf_counter() - start, 0.0)
+        setup_time = time.perf_counter() - start
+        start = time.perf_counter()
+        try:
+            raw = solver.solve()
+        except (ValueError, RuntimeError) as error:
+            return self._failed(error, setup_time, time.perf_counter() - start)
+        solve_time = time.perf_counter() - start
+        result = solver.result
+        status = _status_map(piqp).get(raw, STATUS_FAILED)
+        iterations = int(result.info.iter)
+        if status != STATUS_OPTIMAL:
+            return Solution(
+                None, None, None, status, self.name, iterations, setup_time, solve_time,
+                raw_status=str(raw),
+            )  # fmt: skip
+        parts = []
+        if form.n_bounds:
+            parts.append(np.asarray(result.z_bu) - np.asarray(result.z_bl))
+        if form.n_general:
+            parts.append(np.asarray(result.z_u) - np.asarray(result.z_l))
+        signed = np.concatenate(parts) if parts else np.zeros(0)
+        return Solution(
+            x=np.array(result.x, dtype=float),
+            y=form.row_duals(signed),
+            y_eq=np.array(result.y, dtype=float) if qp.p else None,
+            status=status,
+            solver=self.name,
+            iterations=iterations,
+            setup_time=setup_time,
+            solve_time=solve_time,
+            raw_status=str(raw),
+        )
+
+    def _failed(self, error: Exception, setup_time: float, solve_time: float) -> Solution:
+        return Solution(
+            None, None, None, STATUS_FAILED, self.name, -1, setup_time, solve_time,
+            raw_status=f"{type(error).__name__}: {error}",
+        )  # fmt: skip

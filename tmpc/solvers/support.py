@@ -1,0 +1,188 @@
+"""Helpers shared by the solver adapters: silence, sparse data, failure diagnosis.
+
+* :func:`silenced` — redirect the C-level ``stdout`` while a backend runs
+  (OSQP prints "Polishing not needed" whatever its ``verbose``; HiGHS prints a
+  banner when its first instance is built).
+* :func:`csc` / :func:`upper_csc` / :func:`lower_csc` — SciPy CSC matrices in
+  the layout each backend wants.
+* :func:`signed_multipliers` — per-row duals ``y >= 0`` folded back into the
+  signed multipliers of a :class:`~tmpc.solvers.twosided.TwoSidedForm`, the
+  inverse of :meth:`~tmpc.solvers.twosided.TwoSidedForm.row_duals`, for dual
+  warm starts.
+* :func:`diagnose_failure` — for backends that cannot tell an infeasible or
+  unbounded QP from a numerical failure (CVXOPT's ``coneqp``, quadprog): two
+  small linear programs decide which it is.
+* :func:`pop_form` — the tmpc-level setting ``"form"`` (``"two_sided"`` or
+  ``"one_sided"``) that adapters of backends with native bounds accept.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from tmpc.errors import ConfigError
+from tmpc.qp import QP
+from tmpc.solvers.base import STATUS_INFEASIBLE, STATUS_UNBOUNDED
+from tmpc.solvers.twosided import TwoSidedForm
+
+__all__ = [
+    "FORMS",
+    "csc",
+    "diagnose_failure",
+    "lower_csc",
+    "one_sided_form",
+    "pop_form",
+    "signed_multipliers",
+    "silenced",
+    "upper_csc",
+]
+
+#: Values of the tmpc-level ``"form"`` setting.
+FORMS = ("two_sided", "one_sided")
+
+_libc: Any = None
+
+
+def _flush_c_stdout() -> None:
+    global _libc
+    if _libc is None:
+        try:
+            _libc = ctypes.CDLL(None)
+        except OSError:  # pragma: no cover - no C runtime to talk to
+            _libc = False
+    if _libc:
+        _libc.fflush(None)
+
+
+@contextmanager
+def silenced() -> Iterator[None]:
+    """Send the process's file descriptor 1 to ``/dev/null`` inside the block.
+
+    Python's ``sys.stdout`` is flushed before, and the C runtime's buffers
+    before restoring, so that nothing a backend printed leaks out later.
+    """
+    sys.stdout.flush()
+    _flush_c_stdout()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        _flush_c_stdout()
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def csc(matrix: NDArray[np.float64]) -> sp.csc_matrix:
+    """A dense matrix as CSC, explicit zeros dropped."""
+    return sp.csc_matrix(matrix)
+
+
+def upper_csc(matrix: NDArray[np.float64]) -> sp.csc_matrix:
+    """The upper triangle of a symmetric matrix as CSC (OSQP, Clarabel)."""
+    return sp.csc_matrix(np.triu(matrix))
+
+
+def lower_csc(matrix: NDArray[np.float64]) -> sp.csc_matrix:
+    """The lower triangle of a symmetric matrix as CSC (HiGHS's Hessian)."""
+    return sp.csc_matrix(np.tril(matrix))
+
+
+def signed_multipliers(form: TwoSidedForm, y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Signed multiplier per constraint of ``form`` from duals ``y >= 0`` per row.
+
+    The inverse of :meth:`TwoSidedForm.row_duals`: row ``i`` is
+    ``side_i * scale_i`` times its constraint, so it contributes
+    ``side_i * scale_i * y_i`` to that constraint's multiplier.
+    """
+    signed = np.zeros(form.n_bounds + form.n_general)
+    np.add.at(signed, form.constraint, form.side * form.scale * np.asarray(y, dtype=float))
+    return signed
+
+
+def one_sided_form(qp: QP) -> TwoSidedForm:
+    """``qp``'s rows as they are, in the :class:`TwoSidedForm` layout.
+
+    No simple bounds, every row general with lower limit ``-inf``; used by
+    the adapters' ``form="one_sided"`` setting.
+    """
+    m = qp.m
+    return TwoSidedForm(
+        lb=np.zeros(0),
+        ub=np.zeros(0),
+        C=qp.G,
+        l=np.full(m, -np.inf),
+        u=qp.h.copy(),
+        constraint=np.arange(m, dtype=np.int64),
+        side=np.ones(m, dtype=np.int64),
+        scale=np.ones(m),
+    )
+
+
+def pop_form(settings: dict[str, Any], default: str) -> tuple[str, dict[str, Any]]:
+    """Split the tmpc-level ``"form"`` setting from the backend's settings."""
+    rest = dict(settings)
+    form = rest.pop("form", default)
+    if form not in FORMS:
+        raise ConfigError(
+            f"setting form={form!r} is not one of {', '.join(FORMS)}: "
+            "'two_sided' passes bounds and two-sided rows natively, 'one_sided' passes G z <= h"
+        )
+    return form, rest
+
+
+def diagnose_failure(qp: QP) -> str | None:
+    """``"infeasible"``, ``"unbounded"`` or ``None`` for a QP a backend failed on.
+
+    Two linear programs, solved with SciPy's HiGHS:
+
+    1. feasibility: ``find z`` with ``G z <= h``, ``A z = b`` — no such point
+       means the QP is infeasible;
+    2. a descent ray: ``min qᵀd`` over ``P d = 0``, ``A d = 0``, ``G d <= 0``,
+       ``-1 <= d <= 1`` — a negative optimum (beyond round-off) is a direction
+       along which the objective decreases without bound.
+
+    ``None`` means neither: the failure was numerical.
+    """
+    from scipy.optimize import linprog
+
+    n = qp.n
+    A_eq = qp.A if qp.A is not None else None
+    feasibility = linprog(
+        np.zeros(n),
+        A_ub=qp.G if qp.m else None,
+        b_ub=qp.h if qp.m else None,
+        A_eq=A_eq,
+        b_eq=qp.b if A_eq is not None else None,
+        bounds=(None, None),
+        method="highs",
+    )
+    if feasibility.status == 2:
+        return STATUS_INFEASIBLE
+    if feasibility.status != 0:
+        return None
+    ray_eq = qp.P if qp.A is None else np.vstack([qp.P, qp.A])
+    ray = linprog(
+        qp.q,
+        A_ub=qp.G if qp.m else None,
+        b_ub=np.zeros(qp.m) if qp.m else None,
+        A_eq=ray_eq,
+        b_eq=np.zeros(ray_eq.shape[0]),
+        bounds=(-1.0, 1.0),
+        method="highs",
+    )
+    scale = max(float(np.abs(qp.q).max(initial=0.0)), 1.0)
+    if ray.status == 0 and ray.fun < -1e-9 * scale:
+        return STATUS_UNBOUNDED
+    return None
