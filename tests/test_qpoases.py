@@ -82,6 +82,19 @@ def test_known_optima(name: str) -> None:
     assert not solution.warm_start_used
 
 
+@pytest.mark.parametrize("name", FIXTURES)
+def test_known_optima_from_their_working_set(name: str) -> None:
+    # Regression: qpOASES' identity-Hessian path failed every guessed working set
+    # with an active bound under the mpc preset (the fixtures have P = I).
+    qp, x, y, _ = FIXTURES[name]
+    cold = solve(qp)
+    warm = solve(qp, WarmStart(active=np.asarray(y) > 0))
+    assert_certified(qp, warm, "high")
+    np.testing.assert_allclose(warm.x, x, atol=1e-9)
+    assert warm.warm_start_used, warm.raw_status
+    assert warm.iterations == 0 or warm.iterations < cold.iterations
+
+
 @pytest.mark.parametrize("preset", ["default", "reliable", "fast"])
 def test_other_presets_and_qproblem(preset: str) -> None:
     for qp, x, _, _ in FIXTURES.values():
@@ -167,6 +180,18 @@ def test_conformance_cold_and_true_working_set(name: str) -> None:
 
 
 @needs_data
+@pytest.mark.parametrize("name", ["WHLIPBAL0", "LIPMWALK0"])
+def test_mpc_preset_starts_from_an_empty_working_set(name: str) -> None:
+    # Why the mpc preset is the default: qpOASES' default preset starts with every
+    # bound at its lower limit and spends dozens of working-set changes leaving it.
+    qp = problem(name)
+    mpc, default = solve(qp), solve(qp, preset="default")
+    assert_certified(qp, default)
+    assert 0 < 5 * max(mpc.iterations, 1) < default.iterations
+    np.testing.assert_allclose(mpc.x, default.x, atol=1e-7)
+
+
+@needs_data
 def test_primal_or_dual_start_alone() -> None:
     qp = problem("LIPMWALK3")
     cold = solve(qp)
@@ -183,6 +208,21 @@ def test_inconsistent_working_set_still_solves() -> None:
     solution = solve(qp, WarmStart(active=np.ones(qp.m, dtype=bool)))
     assert_certified(qp, solution)
     np.testing.assert_allclose(solution.x, solve(qp).x, atol=1e-7)
+
+
+@needs_data
+def test_dual_start_on_a_zero_row_is_not_left_stale() -> None:
+    # LIPMWALK's rows 0 and 1 are all zero (0 <= 0.0325): qpOASES never admits
+    # such a row to its working set and used to return the dual start's value
+    # for it, which breaks complementarity; the adapter re-solves without it.
+    qp = problem("LIPMWALK0")
+    assert not qp.G[0].any() and qp.h[0] > 0
+    y = solve(qp).y.copy()
+    y[0] = 0.1
+    solution = solve(qp, WarmStart(y=y))
+    assert_certified(qp, solution)
+    assert solution.y[0] == 0.0
+    assert "dual start" in solution.raw_status
 
 
 @needs_data

@@ -9,23 +9,26 @@ without general rows use ``QProblemB``, the others ``QProblem``.
   constraint (``TwoSidedForm.working_set``; equalities always active),
   ``WarmStart.x`` / ``WarmStart.y`` the primal / dual start of ``init``. A warm
   start qpOASES rejects (e.g. a linearly dependent working set) is followed by
-  a cold ``init`` and ``warm_start_used = False``.
+  a cold ``init`` and ``warm_start_used = False``. A dual start that qpOASES
+  leaves in ``y`` for a row it never admits to its working set (an all-zero or
+  dependent row) is dropped and the QP solved again from the rest.
 * **Hot**: :class:`QpoasesSequence` solves a sequence of QPs that share
   ``P, G, A`` with ``QProblem::hotstart`` (previous working set and
   factorisation, new ``q, h, b``).
 
 Options: qpOASES' ``mpc`` preset (``default_settings["preset"]``). On
-qpbenchmark's 62 MPC problems it certifies every cold, warm and hot-started
-answer at tmpc's ``high`` profile, like the ``default`` and ``reliable``
-presets, but 5-50 times faster: those start from *all bounds at their lower
-limit* (``initialStatusBounds = ST_LOWER``), ~66 working-set changes on
-WHLIPBAL where the optimum has almost none, and ~1300 on QUADCMPC. ``mpc``
-starts from an empty working set and treats equalities as always active. It
-regularises a singular Hessian (``H + εI``), which turns an unbounded QP into a
-huge finite answer: when the answer of a regularised solve is not even
-certified at the ``low`` profile, the QP is solved again with the
-unregularised ``default`` preset, whose curvature tests report unboundedness
-(``unregularised_fallback``; measured by ``tests/test_qpoases.py``).
+qpbenchmark's 62 MPC problems every preset certifies every cold answer at
+tmpc's ``high`` profile, but ``default`` and ``reliable`` start from *all
+bounds at their lower limit* (``initialStatusBounds = ST_LOWER``): 64-69
+working-set changes on WHLIPBAL, whose optimum has at most 3 active rows, and
+1295-1528 on QUADCMPC, against 0-3 and 0 with ``mpc`` (an empty initial working
+set, equalities always active). Measured once on the 2-core development
+machine, median solve: WHLIPBAL 0.50 ms (default) vs 0.028 ms (mpc), LIPMWALK
+0.16 vs 0.033 ms, QUADCMPC 3-6 s vs 0.1 s. ``mpc`` regularises a singular
+Hessian (``H + εI``), which turns an unbounded QP into a huge finite answer:
+when a regularised answer is not even certified at the ``low`` profile, the QP
+is solved again with the unregularised ``default`` preset, whose curvature
+tests report unboundedness (``unregularised_fallback``).
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ from tmpc.solvers.qpoases_binding import (
     hotstart_limits,
     load_extension,
     max_wsr,
+    stale_duals,
     status_of,
     tmpc_duals,
     to_qpoases,
@@ -128,6 +132,11 @@ def solve_init(
     start = time.perf_counter()
     result = solver.init(**problem, **warm)
     iterations, notes = result.nwsr, []
+    if "y0" in warm and stale_duals(result):
+        notes.append("the dual start left duals outside the working set, solved without it")
+        del warm["y0"]
+        result = solver.init(**problem, **warm)
+        iterations += result.nwsr
     if warm and status_of(result) in (STATUS_FAILED, STATUS_MAX_ITER):
         notes.append(f"warm start rejected ({result.message}), solved cold")
         warm = {}
@@ -155,9 +164,9 @@ class QpoasesAdapter(SolverAdapter):
     Settings: ``preset`` (``"mpc"``, ``"default"``, ``"reliable"``, ``"fast"``),
     ``max_wsr`` (working-set recalculations; ``None``: ``10 (n + nC) + 100``),
     ``max_cpu_time`` (seconds, ``None``: no limit), ``use_qproblemb``
-    (``QProblemB`` for bound-only QPs: 1.7× faster on WHLIPBAL with the default
-    preset, the same with ``mpc``), ``unregularised_fallback`` (see the module
-    docstring), and any qpOASES ``Options`` field by its name
+    (``QProblemB`` for bound-only QPs; on WHLIPBAL 1.75× faster than ``QProblem``
+    with the default preset, 1.15× with ``mpc``), ``unregularised_fallback``
+    (see the module docstring), and any qpOASES ``Options`` field by its name
     (e.g. ``terminationTolerance``).
     """
 

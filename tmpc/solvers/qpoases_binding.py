@@ -3,10 +3,14 @@ r"""Loading tmpc's qpOASES binding and translating QPs to and from its form.
 The extension ``tmpc.solvers._qpoases`` (source ``qpoases_ext.cpp``, built by
 ``setup.py`` at install time) links against ``libqpOASES.so.3.2`` of
 cmeel-qpoases. :func:`load_extension` loads that library from the *installed*
-cmeel-qpoases first (``ctypes.CDLL`` with ``RTLD_LOCAL``: the extension's
-soname then resolves, while qpOASES' own ``dgemm_``/``dpotrf_`` replacements
-stay out of the process's global symbol scope, where they could shadow the real
-BLAS of a library loaded later).
+cmeel-qpoases first (``ctypes.CDLL``), so that the extension's soname
+resolves wherever the package lives (an editable checkout has no relative path
+to site-packages). The library is loaded ``RTLD_LOCAL``, not ``RTLD_GLOBAL``:
+libqpOASES exports its own naive ``dgemm_``/``dpotrf_`` (LAPACK/BLAS
+replacements), and loaded globally they take over the BLAS calls of libraries
+imported later (checked with ``LD_DEBUG=bindings``: cvxopt's ``blas``,
+``base`` and ``lapack`` modules then bind ``dgemm_``/``dpotrf_`` to
+libqpOASES instead of their OpenBLAS).
 
 qpOASES solves
 
@@ -61,6 +65,7 @@ __all__ = [
     "guessed_statuses",
     "hotstart_limits",
     "load_extension",
+    "stale_duals",
     "status_of",
     "tmpc_duals",
     "to_qpoases",
@@ -257,6 +262,18 @@ def tmpc_duals(data: QpoasesData, y: FloatArray) -> tuple[FloatArray, FloatArray
     per_constraint = np.concatenate([signed[:nb], signed[n : n + ng]])
     y_eq = signed[n + ng :].copy() if data.n_eq else None
     return data.form.row_duals(per_constraint), y_eq
+
+
+def stale_duals(result: Any) -> int:
+    """Number of nonzero duals outside qpOASES' final working set.
+
+    qpOASES only updates the duals of its working set. A dual start on a row it
+    never admits (an all-zero row, a linearly dependent one) stays in ``y`` as
+    it was given; started from zero, such entries stay exactly zero.
+    """
+    return int(
+        np.count_nonzero((np.asarray(result.working_set) == 0) & (np.asarray(result.y) != 0))
+    )
 
 
 def status_of(result: Any) -> str:

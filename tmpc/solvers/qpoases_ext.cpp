@@ -85,6 +85,21 @@ void silence() {
     handler->setInfoVisibilityStatus(qpOASES::VS_HIDDEN);
 }
 
+// qpOASES detects an identity Hessian (HST_IDENTITY) and then, with regularisation
+// enabled (the mpc preset), fails any init from a guessed working set with active
+// bounds (RET_INIT_FAILED after nWSR iterations; measured with qpOASES 3.2.2). The
+// identity is positive definite: say so, and let qpOASES detect everything else.
+qpOASES::HessianType hessian_type(const std::vector<double>& H, int n) {
+    for (int i = 0; i < n; ++i) {
+        for (int j = 0; j < n; ++j) {
+            if (H[static_cast<size_t>(i) * n + j] != (i == j ? 1.0 : 0.0)) {
+                return qpOASES::HST_UNKNOWN;
+            }
+        }
+    }
+    return qpOASES::HST_POSDEF;
+}
+
 template <typename Set>
 std::unique_ptr<Set> guessed_set(const std::optional<Status>& value, int_t size, const char* name) {
     if (!value) return nullptr;
@@ -146,17 +161,18 @@ class Solver {
         auto guess_c = guessed_set<qpOASES::Constraints>(constraints, nC_, "constraints");
         int_t nwsr = max_wsr;
         real_t cpu = max_cpu_time.value_or(qpOASES::INFTY);
+        const qpOASES::HessianType type = hessian_type(H_, nV_);
         qpOASES::returnValue ret;
         {
             py::gil_scoped_release release;
             if (bounds_only()) {
-                auto problem = std::make_unique<qpOASES::QProblemB>(nV_);
+                auto problem = std::make_unique<qpOASES::QProblemB>(nV_, type);
                 problem->setOptions(options_);
                 silence();
                 ret = problem->init(H_.data(), pg, plb, pub, nwsr, &cpu, px0, py0, guess_b.get());
                 problem_ = std::move(problem);
             } else {
-                auto problem = std::make_unique<qpOASES::QProblem>(nV_, nC_);
+                auto problem = std::make_unique<qpOASES::QProblem>(nV_, nC_, type);
                 problem->setOptions(options_);
                 silence();
                 ret = problem->init(H_.data(), pg, A_.data(), plb, pub, plbA, pubA, nwsr, &cpu,
