@@ -24,6 +24,7 @@ A :class:`ParametricQP` is the family of QPs an MPC controller solves: ``P``,
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +39,7 @@ __all__ = [
     "ParametricQP",
     "RowMetadata",
     "Tolerances",
+    "bound_structure",
     "certify",
     "check_convex",
     "find_row_pairs",
@@ -66,23 +68,42 @@ class RowMetadata:
     pair:
         ``(m,)`` integers: index of the row that is the other side of the same
         two-sided limit, ``-1`` when there is none.
+    bound_column:
+        ``(m,)`` integers: for a row with a single non-zero (a simple bound on
+        one variable), that variable's index; ``-1`` for a general row. At most
+        one row per (variable, sign) is marked. Filled from ``G`` by
+        :meth:`with_structure` (QP and ParametricQP do it), ``None`` until then.
+    bound_coefficient:
+        ``(m,)`` the non-zero of each simple-bound row (``1`` for general rows).
     """
 
     stage: IntArray
     quantity: tuple[str, ...]
     side: IntArray
     pair: IntArray
+    bound_column: IntArray | None = None
+    bound_coefficient: FloatArray | None = None
 
     def __post_init__(self) -> None:
         m = len(self.quantity)
-        for name in ("stage", "side", "pair"):
-            value = np.asarray(getattr(self, name), dtype=np.int64)
+        for name in ("stage", "side", "pair", "bound_column", "bound_coefficient"):
+            if getattr(self, name) is None:
+                continue
+            dtype = float if name == "bound_coefficient" else np.int64
+            value = np.asarray(getattr(self, name), dtype=dtype)
             if value.shape != (m,):
                 raise InvalidProblemError(
                     f"RowMetadata.{name} has shape {value.shape}, expected ({m},) "
                     "(one entry per row, like `quantity`)"
                 )
             object.__setattr__(self, name, value)
+
+    def with_structure(self, G: FloatArray) -> RowMetadata:
+        """This metadata with :attr:`bound_column` / :attr:`bound_coefficient` read off ``G``."""
+        if self.bound_column is not None:
+            return self
+        column, coefficient = bound_structure(G)
+        return RowMetadata(self.stage, self.quantity, self.side, self.pair, column, coefficient)
 
     @property
     def m(self) -> int:
@@ -117,6 +138,37 @@ class RowMetadata:
         side = {1: " upper", -1: " lower", 0: ""}[int(self.side[row])]
         stage = f" @k={self.stage[row]}" if self.stage[row] >= 0 else ""
         return f"{self.quantity[row]}{side}{stage}"
+
+
+def _pick(names: tuple[str, ...], rows: IntArray) -> tuple[str, ...]:
+    if rows.size == 0:
+        return ()
+    if rows.size == 1:
+        return (names[int(rows[0])],)
+    return operator.itemgetter(*rows.tolist())(names)
+
+
+def bound_structure(G: ArrayLike) -> tuple[IntArray, FloatArray]:
+    """Per row of ``G``: the variable a simple-bound row limits (``-1`` otherwise), its coefficient.
+
+    A row is a simple bound when it has exactly one non-zero. When several rows
+    bound the same variable from the same side, only the first is marked (the
+    others stay general rows), so each (variable, side) has at most one bound.
+    """
+    G = np.asarray(G, dtype=float)
+    m = G.shape[0]
+    column = np.full(m, -1, dtype=np.int64)
+    coefficient = np.ones(m)
+    if m == 0 or G.shape[1] == 0:
+        return column, coefficient
+    candidate = np.flatnonzero(np.count_nonzero(G, axis=1) == 1)
+    if candidate.size:
+        variable = np.argmax(np.abs(G[candidate]), axis=1)
+        value = G[candidate, variable]
+        _, first = np.unique(variable * 2 + (value > 0), return_index=True)
+        column[candidate[first]] = variable[first]
+        coefficient[candidate[first]] = value[first]
+    return column, coefficient
 
 
 def find_row_pairs(G: ArrayLike, rtol: float = 1e-12) -> IntArray:
@@ -232,6 +284,7 @@ class QP:
         rows = self.rows if self.rows is not None else RowMetadata.generic(G)
         if rows.m != G.shape[0]:
             raise InvalidProblemError(f"rows describe {rows.m} rows but G has {G.shape[0]}")
+        rows = rows.with_structure(G)
         for name, value in (("P", P), ("q", q), ("G", G), ("h", h), ("A", A), ("b", b)):
             object.__setattr__(self, name, value)
         object.__setattr__(self, "rows", rows)
@@ -390,7 +443,7 @@ class ParametricQP:
         rows = self.rows if self.rows is not None else RowMetadata.generic(G)
         if rows.m != m:
             raise InvalidProblemError(f"rows describe {rows.m} rows but G has {m}")
-        object.__setattr__(self, "rows", rows)
+        object.__setattr__(self, "rows", rows.with_structure(G))
 
     @property
     def n(self) -> int:

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.qp import QP
+from tmpc.qp import QP, RowMetadata
 
-__all__ = ["TwoSidedForm", "to_two_sided"]
+__all__ = ["RowLayout", "TwoSidedForm", "row_layout", "to_two_sided"]
 
 
 @dataclass(frozen=True)
@@ -95,44 +95,116 @@ class TwoSidedForm:
         return status
 
 
-def to_two_sided(qp: QP) -> TwoSidedForm:
-    """Merge ``qp``'s one-sided inequality rows into bounds and two-sided rows (vectorised)."""
-    G, h, m, n = qp.G, qp.h, qp.m, qp.n
-    rows = np.arange(m)
-    column = np.argmax(np.abs(G), axis=1) if m else np.zeros(0, dtype=np.int64)
-    coefficient = G[rows, column] if m else np.zeros(0)
-    is_bound = np.count_nonzero(G, axis=1) == 1
-    if is_bound.any():  # one simple bound per (column, side): duplicates stay general rows
-        key = column * 2 + (coefficient > 0)
-        candidates = np.flatnonzero(is_bound)
-        _, first = np.unique(key[candidates], return_index=True)
-        is_bound[:] = False
-        is_bound[candidates[first]] = True
+@dataclass(frozen=True)
+class RowLayout:
+    """Where each one-sided row goes in the two-sided form; depends on the rows only.
+
+    Attributes
+    ----------
+    n_bounds:
+        ``n`` when some row is a simple bound, else 0.
+    bound_rows, bound_columns, bound_coefficients, bound_upper:
+        Simple-bound rows, the variable each limits, its coefficient, and whether
+        it is an upper bound.
+    primary_rows:
+        Rows that become general two-sided rows (their ``h`` is the upper limit).
+    secondary_rows:
+        Negated partners of primary rows (their ``-h`` is the lower limit).
+    secondary_slot:
+        For each secondary row, the index of its primary's general row.
+    constraint, side, scale:
+        As in :class:`TwoSidedForm`.
+    """
+
+    n_bounds: int
+    bound_rows: NDArray[np.int64]
+    bound_columns: NDArray[np.int64]
+    bound_coefficients: NDArray[np.float64]
+    bound_upper: NDArray[np.bool_]
+    primary_rows: NDArray[np.int64]
+    secondary_rows: NDArray[np.int64]
+    secondary_slot: NDArray[np.int64]
+    constraint: NDArray[np.int64]
+    side: NDArray[np.int64]
+    scale: NDArray[np.float64]
+
+
+def row_layout(rows: RowMetadata, n: int) -> RowLayout:
+    """The :class:`RowLayout` of rows whose ``bound_column`` is known (vectorised)."""
+    assert rows.bound_column is not None and rows.bound_coefficient is not None
+    m = rows.m
+    index = np.arange(m)
+    column, coefficient, pair = rows.bound_column, rows.bound_coefficient, rows.pair
+    is_bound = column >= 0
+    paired = ~is_bound & (pair >= 0)
+    if paired.any():  # a pair of general rows: both must be general (they are ±the same row)
+        paired &= ~is_bound[np.maximum(pair, 0)]
+    primary_rows = np.flatnonzero(~is_bound & (~paired | (index < pair)))
+    secondary_rows = np.flatnonzero(paired & (index > pair))
     n_bounds = n if is_bound.any() else 0
-    pair = qp.rows.pair
-    paired = ~is_bound & (pair >= 0) & ~is_bound[np.maximum(pair, 0)]
-    primary_rows = np.flatnonzero(~is_bound & (~paired | (rows < pair)))
-    secondary_rows = np.flatnonzero(paired & (rows > pair))
-    constraint = np.zeros(m, dtype=np.int64)
+    bound_rows = np.flatnonzero(is_bound)
+    constraint = np.empty(m, dtype=np.int64)
     side = np.ones(m, dtype=np.int64)
     scale = np.ones(m)
-    lb = np.full(n_bounds, -np.inf)
-    ub = np.full(n_bounds, np.inf)
-    bound_rows = np.flatnonzero(is_bound)
+    bound_upper = coefficient[bound_rows] > 0
     constraint[bound_rows] = column[bound_rows]
-    upper = coefficient[bound_rows] > 0
-    side[bound_rows] = np.where(upper, 1, -1)
+    side[bound_rows] = np.where(bound_upper, 1, -1)
     scale[bound_rows] = np.abs(coefficient[bound_rows])
-    limit = h[bound_rows] / coefficient[bound_rows]
-    ub[column[bound_rows][upper]] = limit[upper]
-    lb[column[bound_rows][~upper]] = limit[~upper]
-    n_general = primary_rows.size
-    constraint[primary_rows] = n_bounds + np.arange(n_general)
-    u = h[primary_rows].copy()
-    l = np.full(n_general, -np.inf)  # noqa: E741
+    constraint[primary_rows] = n_bounds + np.arange(primary_rows.size)
     constraint[secondary_rows] = constraint[pair[secondary_rows]]
     side[secondary_rows] = -1
-    l[constraint[secondary_rows] - n_bounds] = -h[secondary_rows]
+    return RowLayout(
+        n_bounds,
+        bound_rows,
+        column[bound_rows],
+        coefficient[bound_rows],
+        bound_upper,
+        primary_rows,
+        secondary_rows,
+        constraint[secondary_rows] - n_bounds,
+        constraint,
+        side,
+        scale,
+    )
+
+
+#: Layouts of recently seen row metadata (the full QP of a ParametricQP shares its
+#: RowMetadata object across instances, so its layout is computed once).
+_LAYOUTS: dict[int, tuple[RowMetadata, RowLayout]] = {}
+
+
+def _layout(qp: QP) -> RowLayout:
+    rows = qp.rows
+    cached = _LAYOUTS.get(id(rows))
+    if cached is not None and cached[0] is rows:
+        return cached[1]
+    if rows.bound_column is None:
+        rows = rows.with_structure(qp.G)
+    layout = row_layout(rows, qp.n)
+    if len(_LAYOUTS) > 64:
+        _LAYOUTS.clear()
+    _LAYOUTS[id(qp.rows)] = (qp.rows, layout)
+    return layout
+
+
+def to_two_sided(qp: QP) -> TwoSidedForm:
+    """Merge ``qp``'s one-sided inequality rows into bounds and two-sided rows.
+
+    The row layout depends only on ``qp.rows`` (cached per metadata object);
+    per call only the limits are gathered from ``h`` and the general rows from ``G``.
+    """
+    layout = _layout(qp)
+    h = qp.h
+    lb = np.full(layout.n_bounds, -np.inf)
+    ub = np.full(layout.n_bounds, np.inf)
+    if layout.bound_rows.size:
+        limit = h[layout.bound_rows] / layout.bound_coefficients
+        upper = layout.bound_upper
+        ub[layout.bound_columns[upper]] = limit[upper]
+        lb[layout.bound_columns[~upper]] = limit[~upper]
+    u = h[layout.primary_rows]
+    l = np.full(u.size, -np.inf)  # noqa: E741
+    l[layout.secondary_slot] = -h[layout.secondary_rows]
     return TwoSidedForm(
-        lb, ub, np.ascontiguousarray(G[primary_rows]), l, u, constraint, side, scale
+        lb, ub, qp.G[layout.primary_rows], l, u, layout.constraint, layout.side, layout.scale
     )
