@@ -65,6 +65,17 @@ def test_stored_instances_are_certified_optima(tmp_path: Path) -> None:
         assert (tmp_path / "d" / name).exists()
 
 
+@pytest.mark.parametrize("solver", ["piqp", "cvxopt"])
+def test_labels_do_not_depend_on_the_solver(tmp_path: Path, solver: str) -> None:
+    # without tmpc.polish a few of these 200 interior-point answers get other labels
+    generate(TOY, tmp_path / "daqp", config(n=200, chunk_size=100), quiet=True)
+    generate(TOY, tmp_path / solver, config(n=200, chunk_size=100, solver=solver), quiet=True)
+    exact, other = load_dataset(tmp_path / "daqp"), load_dataset(tmp_path / solver)
+    assert set(other.solver) == {solver}
+    np.testing.assert_array_equal(other.active, exact.active)
+    np.testing.assert_allclose(other.z, exact.z, atol=1e-5)  # unpolished answers: 1e-6 level
+
+
 def test_equilibrium_has_empty_active_sets(tmp_path: Path) -> None:
     spec = RobotSpec("toy_robot:load", {"position_range": 0.0, "velocity_range": 0.0})
     report = generate(spec, tmp_path / "d", config(n=10), quiet=True)

@@ -31,7 +31,6 @@ is how the tests exercise the fallback solvers.
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -42,18 +41,6 @@ from tmpc.config import apply_overrides
 from tmpc.qp import QP, ParametricQP, RowMetadata
 from tmpc.robots.base import ParameterLayout, Robot
 from tmpc.solvers.base import STATUS_OPTIMAL, Solution, SolverAdapter, WarmStart, register
-
-# tmpc.solvers.solve imports every adapter module; while colleagues are still
-# writing some of them, register the ones that exist and mark loading done so
-# that `solve` works with DAQP (this runs in worker processes too, because they
-# import this module to rebuild the robot).
-try:
-    importlib.import_module("tmpc.solvers").available_solvers()
-except ModuleNotFoundError:  # pragma: no cover - temporary, until every adapter exists
-    import tmpc.solvers
-    import tmpc.solvers.daqp_
-
-    tmpc.solvers._loaded = True
 
 
 @dataclass(frozen=True)

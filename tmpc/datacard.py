@@ -107,7 +107,9 @@ def build_card(folder: Path | str, run: dict[str, Any] | None = None) -> dict[st
     """
     folder = Path(folder)
     data = load_dataset(folder)
-    extra = load_arrays(folder, ("dual_sign", "complementarity", "iterations", "attempts"))
+    extra = load_arrays(
+        folder, ("dual_sign", "complementarity", "iterations", "attempts", "polished")
+    )
     meta, logs = data.meta, _chunk_logs(folder)
     labels = meta.get("row_labels") or [f"row[{i}]" for i in range(data.active.shape[1])]
     failures = [f for log in logs for f in log["failures"]]
@@ -134,6 +136,7 @@ def build_card(folder: Path | str, run: dict[str, Any] | None = None) -> dict[st
             "tolerances": meta["generation"]["tolerances"],
             "solver_counts": {str(s): int(c) for s, c in zip(solvers, solver_counts, strict=True)},
             "needed_fallback": int(np.sum(extra["attempts"] > 1)),
+            "polished": int(np.sum(extra["polished"])),
             "max_primal_residual": _max(data.primal_residual),
             "max_dual_residual": _max(data.dual_residual),
             "max_duality_gap": _max(data.duality_gap),
@@ -220,6 +223,7 @@ def _solver_lines(card: dict[str, Any]) -> list[str]:
         "## Solvers and certificates",
         "",
         f"Answers per solver: {c['solver_counts']}; needed a fallback: {c['needed_fallback']}; "
+        f"polished to an exact active set (tmpc.polish): {c['polished']}; "
         f"failed (not stored): {card['failures']['count']}.",
         f"Max residuals: primal {_sci(c['max_primal_residual'])}, "
         f"dual {_sci(c['max_dual_residual'])}, gap {_sci(c['max_duality_gap'])}, "

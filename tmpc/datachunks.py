@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tmpc.errors import InvalidParameterError
+from tmpc.polish import polish
 from tmpc.qp import QP
 from tmpc.robots.base import Robot
 
@@ -135,23 +136,31 @@ class _Record:
     solution: Solution
     certificate: Certificate  # the solution's certificate (optimal)
     attempts: int  # solvers tried, the certifying one included
+    polished: bool  # True when :func:`polish` replaced the solver's answer
 
     @classmethod
     def of(
-        cls, index: int, theta: NDArray[np.float64], solution: Solution, attempts: int
+        cls,
+        index: int,
+        theta: NDArray[np.float64],
+        solution: Solution,
+        attempts: int,
+        polished: bool,
     ) -> _Record:
         """The record of a certified ``solution``."""
         assert solution.certificate is not None and solution.x is not None
-        return cls(index, np.array(theta, dtype=float), solution, solution.certificate, attempts)
+        theta = np.array(theta, dtype=float)
+        return cls(index, theta, solution, solution.certificate, attempts, polished)
 
 
 def certified_solve(
     qp: QP, solvers: tuple[str, ...], tolerances: str
-) -> tuple[Solution | None, list[dict[str, Any]]]:
+) -> tuple[Solution | None, list[dict[str, Any]], bool]:
     """Solve ``qp`` with the first of ``solvers`` whose answer certifies.
 
     Returns the certified :class:`tmpc.solvers.Solution` (``None`` when no
-    solver certifies) and one record per failed attempt (solver, status, why).
+    solver certifies; :func:`polish` applied), one record per failed attempt
+    (solver, status, why), and whether the answer was polished.
     """
     from tmpc.solvers import solve
 
@@ -159,7 +168,8 @@ def certified_solve(
     for name in solvers:
         solution = solve(qp, name, tolerances=tolerances, check=False)
         if solution.optimal and solution.certificate is not None:
-            return solution, failed
+            polished = polish(qp, solution)
+            return polished or solution, failed, polished is not None
         reasons = solution.certificate.failures() if solution.certificate is not None else []
         failed.append(
             {
@@ -169,7 +179,7 @@ def certified_solve(
                 "reasons": reasons,
             }
         )
-    return None, failed
+    return None, failed, False
 
 
 def _sample_random(robot: Robot, task: ChunkTask) -> Iterator[tuple[int, NDArray[np.float64]]]:
@@ -193,11 +203,11 @@ def _run_random(robot: Robot, task: ChunkTask, failures: list[dict[str, Any]]) -
     records = []
     solvers, tol = task.config.solvers, task.config.tolerances
     for index, theta in _sample_random(robot, task):
-        solution, failed = certified_solve(robot.qp.instantiate(theta), solvers, tol)
+        solution, failed, polished = certified_solve(robot.qp.instantiate(theta), solvers, tol)
         if solution is None:
             failures.append({"index": index, "theta": theta.tolist(), "attempts": failed})
         else:
-            records.append(_Record.of(index, theta, solution, len(failed) + 1))
+            records.append(_Record.of(index, theta, solution, len(failed) + 1, polished))
     return records
 
 
@@ -217,11 +227,11 @@ def _run_closed_loop(
 
         def controller(theta: NDArray[np.float64], first: int = first, done: list = done) -> Any:
             index = first + len(done)
-            solution, failed = certified_solve(robot.qp.instantiate(theta), solvers, tol)
+            solution, failed, polished = certified_solve(robot.qp.instantiate(theta), solvers, tol)
             if solution is None:
                 failures.append({"index": index, "theta": theta.tolist(), "attempts": failed})
                 raise _StepFailedError
-            done.append(_Record.of(index, theta, solution, len(failed) + 1))
+            done.append(_Record.of(index, theta, solution, len(failed) + 1, polished))
             return solution.x
 
         try:
@@ -261,6 +271,7 @@ def _pack(robot: Robot, records: list[_Record]) -> dict[str, NDArray[Any]]:
         "complementarity": stack([c.complementarity for c in certificates], (), np.float64),
         "iterations": stack([r.solution.iterations for r in records], (), np.int64),
         "attempts": stack([r.attempts for r in records], (), np.int64),
+        "polished": stack([r.polished for r in records], (), bool),
     }
 
 

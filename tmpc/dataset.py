@@ -70,6 +70,7 @@ EXTRA_ARRAYS: dict[str, str] = {
     "complementarity": "certificate max_i |y_i| |slack_i|",
     "iterations": "iterations reported by the certifying solver (int64, -1 when unknown)",
     "attempts": "solvers tried until one certified (int64; 1: the first solver)",
+    "polished": "bool: answer replaced by the exact KKT solution on its active set",
 }
 
 CHUNK_DIR = "chunks"

@@ -1,0 +1,96 @@
+r"""Exact vertex answers from interior-point ones: active-set polishing.
+
+An interior-point or ADMM answer can pass :func:`tmpc.qp.certify` with small
+non-zero slacks on rows whose duals are clearly positive (``y_i s_i`` within
+the complementarity tolerance): the slack rule ``s_i <= tolerances.active``
+would then call an active row inactive, and a dataset's labels would depend on
+which solver answered. :func:`polish` removes that ambiguity: starting from the
+rows the answer suggests, :math:`W = \{i: s_i \le \text{active}\} \cup
+\{i: y_i > \text{strong}\}`, it solves the equality-constrained QP on ``W``
+from its KKT system (least squares, so dependent rows are fine)
+
+.. math::
+
+    \begin{bmatrix} P & G_W^\top & A^\top \\ G_W & 0 & 0 \\ A & 0 & 0 \end{bmatrix}
+    \begin{bmatrix} z \\ y_W \\ y_{eq} \end{bmatrix}
+    = \begin{bmatrix} -q \\ h_W \\ b \end{bmatrix},
+
+and corrects ``W`` like a primal-dual active-set method (add the rows the
+point violates, drop the row with the most negative multiplier) until the
+point certifies, at most ``max_iterations`` times. The result has exact zero
+slack on its active rows, as an active-set solver's answer does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tmpc.certificate import Certificate, certify
+from tmpc.qp import QP
+
+if TYPE_CHECKING:
+    from tmpc.solvers import Solution
+
+__all__ = ["ambiguous_rows", "kkt_point", "polish"]
+
+
+def ambiguous_rows(certificate: Certificate) -> NDArray[np.bool_]:
+    """Rows with a dual above ``tolerances.strong`` whose slack exceeds ``tolerances.active``."""
+    return (certificate.y > certificate.tolerances.strong) & ~certificate.active
+
+
+def kkt_point(
+    qp: QP, rows: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None]:
+    """``(z, y, y_eq)`` of the KKT system with the inequality ``rows`` held as equalities."""
+    n, k = qp.n, rows.size
+    A = qp.A if qp.A is not None else np.zeros((0, n))
+    b = qp.b if qp.b is not None else np.zeros(0)
+    constraints = np.vstack([qp.G[rows], A])
+    size = constraints.shape[0]
+    kkt = np.block([[qp.P, constraints.T], [constraints, np.zeros((size, size))]])
+    answer = np.linalg.lstsq(kkt, np.concatenate([-qp.q, qp.h[rows], b]), rcond=None)[0]
+    y = np.zeros(qp.m)
+    y[rows] = answer[n : n + k]
+    return answer[:n], y, (answer[n + k :] if qp.A is not None else None)
+
+
+def polish(qp: QP, solution: Solution, max_iterations: int = 10) -> Solution | None:
+    """The exact answer on the active set ``solution`` suggests, when its labels are ambiguous.
+
+    Returns ``None`` when ``solution`` has no :func:`ambiguous_rows` (nothing
+    to do) or when no corrected working set certifies within
+    ``max_iterations``; otherwise a copy of ``solution`` with the polished
+    ``x``, ``y``, ``y_eq``, certificate, and ``"; polished"`` appended to
+    ``raw_status``.
+    """
+    certificate = solution.certificate
+    assert certificate is not None
+    if not ambiguous_rows(certificate).any():
+        return None
+    tol = certificate.tolerances
+    working = certificate.active | (certificate.y > tol.strong)
+    for _ in range(max_iterations):
+        z, y, y_eq = kkt_point(qp, np.flatnonzero(working))
+        polished = certify(qp, z, y, tol, y_eq=y_eq)
+        if polished.optimal:
+            return dataclasses.replace(
+                solution,
+                x=z,
+                y=y,
+                y_eq=y_eq,
+                certificate=polished,
+                raw_status=f"{solution.raw_status}; polished",
+            )
+        violated = ~working & (polished.slack < -tol.primal)
+        negative = working & (y < -tol.dual)
+        if not violated.any() and not negative.any():
+            return None
+        working |= violated
+        if negative.any():
+            working[np.argmin(np.where(working, y, np.inf))] = False
+    return None
