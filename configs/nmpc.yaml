@@ -37,7 +37,7 @@ pipeline:
   max_repair_rounds: 3
   repair_margin: 0.1      # m^2
 obstacle_counts: [10, 50, 100, 200, 400]
-instances: 10
+instances: 25
 methods: [full, reach, learned, learned+lse, learned+lse-torch, lse-all, lse-all-torch]
 devices: [cpu, cuda]
 seed: 1000

@@ -31,6 +31,10 @@ from tmpc.config import from_dict, load_yaml
 
 __all__ = ["add_arguments", "plot", "run", "summarise"]
 
+#: Decimals of the summary columns.
+ROUNDING = {"median_ms": 2, "mean_ms": 2, "speedup": 2, "kept": 1, "rounds": 2}
+ROUNDING.update({name: 1 for name in ("success_%", "kkt_%", "fallback_%", "worse_%", "better_%")})
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI options of ``tmpc bench nmpc``."""
@@ -94,13 +98,23 @@ def _format_metrics(metrics: dict[str, float]) -> str:
 
 
 def summarise(frame: pd.DataFrame) -> pd.DataFrame:
-    """One row per (K, method, device): time, speed-up over full, success, violation, gap."""
+    """One row per (K, method, device): time, speed-up over full, success, violation, gap.
+
+    ``speedup`` is the ratio of mean times (full / method); ``max_violation`` is
+    over the answers that passed verification (the CSV has every answer);
+    ``kept`` is the mean over answers from a reduced NLP; ``worse_%`` and
+    ``better_%`` are the shares of scenes whose cost is above or below the full
+    NMPC's by more than 1e-6 (relative): another local optimum of the
+    non-convex problem, or the conservatism of a merged constraint.
+    """
     full_mean = frame[frame["method"] == "full"].groupby("obstacles")["seconds_total"].mean()
+    reduced = ("reduced", "repaired", "unmerged", "full")
 
     def block(group: pd.DataFrame) -> pd.Series:
         k = int(group["obstacles"].iloc[0])
         seconds = group["seconds_total"]
         gap = group["objective_gap"].dropna()
+        ok = group[group["success"].astype(bool)]
         return pd.Series(
             {
                 "n": len(group),
@@ -109,10 +123,12 @@ def summarise(frame: pd.DataFrame) -> pd.DataFrame:
                 "speedup": full_mean.get(k, np.nan) / seconds.mean(),
                 "success_%": 100 * group["success"].mean(),
                 "kkt_%": 100 * group["kkt"].mean(),
-                "max_violation": group["max_violation"].max(),
-                "kept": group["kept"].mean(),
+                "max_violation": ok["max_violation"].max() if len(ok) else np.nan,
+                "kept": group.loc[group["outcome"].isin(reduced), "kept"].mean(),
                 "rounds": group["rounds"].mean(),
                 "fallback_%": 100 * group["outcome"].isin(["fallback", "failed"]).mean(),
+                "worse_%": 100 * (gap > 1e-6).mean() if len(gap) else np.nan,
+                "better_%": 100 * (gap < -1e-6).mean() if len(gap) else np.nan,
                 "median_gap": gap.median() if len(gap) else np.nan,
                 "worst_gap": gap.iloc[np.argmax(np.abs(gap.to_numpy()))] if len(gap) else np.nan,
             }
@@ -120,9 +136,8 @@ def summarise(frame: pd.DataFrame) -> pd.DataFrame:
 
     keys = ["obstacles", "method", "device"]
     table = frame.groupby(keys, sort=False)[list(frame.columns)].apply(block).reset_index()
-    return table.round(
-        {"median_ms": 2, "mean_ms": 2, "speedup": 2, "kept": 1, "rounds": 2, "success_%": 1}
-    )
+    table["n"] = table["n"].astype(int)
+    return table.round(ROUNDING)
 
 
 def plot(frame: pd.DataFrame, folder: Path) -> list[Path]:
@@ -142,18 +157,23 @@ def plot(frame: pd.DataFrame, folder: Path) -> list[Path]:
         left.fill_between(
             ks, 1e3 * stats[0.25], 1e3 * stats[0.75], alpha=0.15, color=line.get_color()
         )
-        kept = group.groupby("obstacles")["kept"].mean()
-        right.plot(kept.index, kept.to_numpy(), marker="o", label=label, color=line.get_color())
+        reduced = group[group["outcome"].isin(["reduced", "repaired", "unmerged", "full"])]
+        kept = reduced.groupby("obstacles")["kept"].mean()
+        right.plot(kept.index, kept.to_numpy(), marker="o", color=line.get_color())
     active = frame[frame["method"] == "full"].groupby("obstacles")["active"].mean()
     right.plot(active.index, active.to_numpy(), "k--", label="active at full optimum")
     left.set(
         xscale="log", yscale="log", xlabel="obstacles K", ylabel="solve time [ms] (median, IQR)"
     )
     right.set(
-        xscale="log", yscale="log", xlabel="obstacles K", ylabel="obstacles in the NLP (mean)"
+        xscale="log",
+        yscale="log",
+        xlabel="obstacles K",
+        ylabel="obstacles in the answering NLP (mean)",
     )
     left.set_title("NMPC solve time vs K (verify, repair included)")
-    right.set_title("kept obstacles")
+    right.set_title("kept obstacles (colours as left)")
+    right.legend(fontsize=7)
     for axis in (left, right):
         axis.grid(True, which="both", alpha=0.3)
     left.legend(fontsize=7)

@@ -10,6 +10,9 @@
    g > −``repair_margin`` at that answer — and solves again, at most
    ``max_repair_rounds`` times;
 4. otherwise, or when IPOPT fails on a reduced problem, solves the full NMPC.
+   When the *merged* reduced NLP fails (its feasible set is smaller, so a
+   narrow passage can close), the same obstacles are first solved unmerged
+   (outcome ``unmerged``).
 
 An answer is returned as ``reduced``/``repaired`` only when its certificate
 passes: for the unmerged NLP the full problem's KKT conditions (feasible for
@@ -54,7 +57,7 @@ __all__ = [
 Predictor = Callable[[Scene], NDArray[np.bool_]]
 
 #: How a pipeline answer was obtained.
-OUTCOMES = ("reduced", "repaired", "fallback", "full", "failed")
+OUTCOMES = ("reduced", "repaired", "unmerged", "fallback", "full", "failed")
 
 
 @dataclass(frozen=True)
@@ -97,7 +100,11 @@ class PipelineResult:
     certificate:
         Its check against the full NMPC (all K obstacles).
     outcome:
-        One of :data:`OUTCOMES`.
+        One of :data:`OUTCOMES`: ``reduced`` (first reduced answer accepted),
+        ``repaired`` (after adding obstacles), ``unmerged`` (the merged NLP
+        failed, the unmerged one answered), ``fallback`` (full NMPC after the
+        reduced ones failed), ``full`` (the full NMPC was asked for), ``failed``
+        (no certified answer; the returned one is IPOPT's last).
     kept:
         Obstacles in the last reduced NLP (K for ``full``/``fallback``).
     predicted:
@@ -178,21 +185,26 @@ class RemovalNMPC:
                 f"the predictor returned {keep.size} flags for {scene.n_obstacles} obstacles"
             )
         seconds = {"predict": time.perf_counter() - start, "solve": 0.0, "verify": 0.0}
-        predicted, iterations, cfg = int(keep.sum()), 0, self.config
-        for rounds in range(cfg.max_repair_rounds + 1):
+        predicted, iterations, rounds, merge = int(keep.sum()), 0, 0, self.config.merge
+        while rounds <= self.config.max_repair_rounds:
             tick = time.perf_counter()
-            solution = self.solver.solve(scene, keep, cfg.merge, cfg.device)
+            solution = self.solver.solve(scene, keep, merge, self.config.device)
             tock = time.perf_counter()
             certificate = certify_nmpc(self.problem, scene, solution)
             seconds["solve"] += tock - tick
             iterations += solution.iterations
             if not solution.converged:
                 seconds["verify"] += time.perf_counter() - tock
-                break
+                if solution.merge is None:
+                    break
+                merge = None  # the merged NLP is stricter: try the same obstacles unmerged
+                continue
             if certificate.feasible and (solution.merge is not None or certificate.kkt):
                 seconds["verify"] += time.perf_counter() - tock
                 seconds.update(fallback=0.0, total=time.perf_counter() - start)
                 outcome = "reduced" if rounds == 0 else "repaired"
+                if merge != self.config.merge:
+                    outcome = "unmerged"
                 return PipelineResult(
                     solution,
                     certificate,
@@ -203,11 +215,13 @@ class RemovalNMPC:
                     iterations,
                     seconds,
                 )
-            add = violated_obstacles(self.problem, scene, solution.z, cfg.repair_margin) & ~keep
+            add = violated_obstacles(self.problem, scene, solution.z, self.config.repair_margin)
+            add &= ~keep
             seconds["verify"] += time.perf_counter() - tock
             if not add.any():
                 break
             keep = keep | add
+            rounds += 1
         return self._fallback(scene, predicted, rounds, iterations, seconds, start)
 
     def _fallback(

@@ -50,7 +50,7 @@ class NMPCSolution:
     converged:
         IPOPT's success flag (not a certificate).
     iterations:
-        IPOPT iterations.
+        IPOPT iterations (of both runs when restarted).
     seconds:
         Wall time of the solver call (``perf_counter``), NLP cached.
     kept:
@@ -67,6 +67,9 @@ class NMPCSolution:
         ``(N,)`` multipliers of the merged rows (``None`` unless merged).
     lam_x:
         ``(6N,)`` bound multipliers (> 0 at an upper, < 0 at a lower bound).
+    restarted:
+        IPOPT failed from the zero-input rollout and was run again from the
+        braking rollout (``NMPCConfig.restart``).
     """
 
     z: FloatArray
@@ -81,6 +84,7 @@ class NMPCSolution:
     mu: FloatArray
     nu: FloatArray | None
     lam_x: FloatArray
+    restarted: bool = False
 
 
 class NMPCSolver:
@@ -142,8 +146,16 @@ class NMPCSolver:
             function = nlp.warm
         start = time.perf_counter()
         raw = function(**args)
+        stats = dict(function.stats())
+        if not stats.get("success", False) and warm_start is None and self.problem.config.restart:
+            iterations = int(stats.get("iter_count", 0))
+            args["x0"] = self.problem.braking_guess(scene)
+            raw = function(**args)
+            stats = dict(function.stats())
+            stats["iter_count"] = iterations + int(stats.get("iter_count", 0))
+            stats["restarted"] = True
         seconds = time.perf_counter() - start
-        return self._solution(scene, nlp, kept, merge, raw, function.stats(), seconds)
+        return self._solution(scene, nlp, kept, merge, raw, stats, seconds)
 
     def _kept(self, scene: Scene, keep: ArrayLike | None) -> NDArray[np.int64]:
         k = scene.n_obstacles
@@ -199,7 +211,7 @@ class NMPCSolver:
             mu[:, kept] = rows.reshape(n, nlp.capacity)[:, : kept.size]
         elif kept.size:
             nu = rows.copy()
-            mu[:, kept] = nu[:, None] * self._merge_weights(scene.subset(kept), z, nlp)
+            mu[:, kept] = nu[:, None] * self._merge_weights(scene.subset(kept), z)
         return NMPCSolution(
             z=z,
             objective=float(raw["f"]),
@@ -213,9 +225,10 @@ class NMPCSolver:
             mu=mu,
             nu=nu,
             lam_x=np.asarray(raw["lam_x"], dtype=float).ravel(),
+            restarted=bool(stats.get("restarted", False)),
         )
 
-    def _merge_weights(self, sub: Scene, z: FloatArray, nlp: NLP) -> FloatArray:
+    def _merge_weights(self, sub: Scene, z: FloatArray) -> FloatArray:
         """``(N, m)`` softmax weights of the merged rows at ``z`` (NumPy)."""
         g = self.problem.obstacle_values(z, sub) * self.problem.config.beta
         g -= g.max(axis=1, keepdims=True)

@@ -138,6 +138,7 @@ def certify_nmpc(
         obstacle_term = np.zeros((n, 2))
     index = np.array([NX * k + i for k in range(n) for i in range(2)])
     gradient[index] += obstacle_term.ravel()
+    gradient_scale = max(_inf(gradient), _inf(solution.lam_x))
     gradient += solution.lam_x
     bound_violation, bound_sign, bound_compl = _bound_terms(problem, z, solution.lam_x)
     objective = problem.objective(z, scene)
@@ -148,7 +149,7 @@ def certify_nmpc(
         "obstacle_violation": tol.primal + rel * scale_g,
         "dynamics_residual": tol.primal + rel * float(np.max(np.abs(z), initial=1.0)),
         "bound_violation": tol.primal + rel * float(np.max(np.abs(z), initial=1.0)),
-        "stationarity": tol.dual + rel * max(_inf(gradient - solution.lam_x), _inf(solution.lam_x)),
+        "stationarity": tol.dual + rel * gradient_scale,
         "dual_sign": tol.dual + rel * max(_inf(solution.mu), _inf(solution.lam_x)),
         "complementarity": tol.gap + rel * max(abs(objective), 1.0),
     }

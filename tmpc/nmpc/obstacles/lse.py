@@ -80,6 +80,10 @@ FloatArray = NDArray[np.float64]
 
 #: Added (negated) to masked-out entries of the symbolic merge: e^{-β·MASKED} = 0.
 MASKED_OFFSET = 1e3
+#: Terms below e^{-CUTOFF} times the largest are dropped from the sum (each weighs < 2e-22,
+#: below float64 resolution next to the largest term's 1; computing exp of underflowing
+#: arguments is an order of magnitude slower on CPUs).
+CUTOFF = 50.0
 
 
 def lse(g: ArrayLike, beta: float, axis: int = -1) -> FloatArray:
@@ -100,11 +104,18 @@ def lse_gap_bound(m: int, beta: float) -> float:
 
 
 def lse_casadi(values: Any, beta: float) -> Any:
-    """The merged constraint of a CasADi column vector (SX or MX), overflow-safe."""
+    """The merged constraint of a CasADi column vector (SX or MX), overflow-safe.
+
+    Shifted by the largest entry; terms below e^{-CUTOFF} of it are clamped there
+    (as in :class:`LSEEvaluator`, an error below float64 resolution).
+    """
     import casadi
 
     _check_beta(beta)
-    return casadi.logsumexp(beta * values) / beta
+    scaled = beta * values
+    top = casadi.mmax(scaled)
+    terms = casadi.exp(casadi.fmax(scaled - top, -CUTOFF))
+    return (top + casadi.log(casadi.sum1(terms))) / beta
 
 
 def resolve_device(device: str) -> str:
@@ -189,10 +200,16 @@ class LSEEvaluator:
             return self._cache
         torch = self._torch
         pt = torch.as_tensor(p, device=self.device)
-        d = pt[:, None, :] - self._centres[None, :, :]
-        scaled = self.beta * (self._radii2[None, :] - torch.sum(d * d, dim=-1))
+        dx = pt[:, 0:1] - self._centres[None, :, 0]
+        dy = pt[:, 1:2] - self._centres[None, :, 1]
+        scaled = self.beta * (self._radii2[None, :] - dx * dx - dy * dy)
+        top = torch.amax(scaled, dim=1, keepdim=True)
+        shifted = scaled - top
+        # exp of an underflowing argument is an order of magnitude slower: drop terms below
+        # e^-CUTOFF of the largest (their weight is < 2e-22 each, below float64 resolution)
+        terms = torch.exp(shifted.clamp(min=-CUTOFF)) * (shifted > -CUTOFF)
         self._key = key
-        self._cache = {"d": d, "scaled": scaled}
+        self._cache = {"dx": dx, "dy": dy, "top": top[:, 0], "terms": terms}
         self.evaluations += 1
         return self._cache
 
@@ -200,8 +217,8 @@ class LSEEvaluator:
         """``(N,)`` LSE_β(g_{k,·}) [m²]."""
         cache = self._prepare(positions)
         if "value" not in cache:
-            lse_t = self._torch.logsumexp(cache["scaled"], dim=1) / self.beta
-            cache["value"] = lse_t.cpu().numpy()
+            total = cache["total"] = cache["terms"].sum(dim=1)
+            cache["value"] = ((cache["top"] + self._torch.log(total)) / self.beta).cpu().numpy()
         return np.asarray(cache["value"])
 
     def weights(self, positions: ArrayLike) -> FloatArray:
@@ -210,8 +227,12 @@ class LSEEvaluator:
 
     def _weights(self, cache: dict[str, Any]) -> Any:
         if "weights" not in cache:
-            cache["weights"] = self._torch.softmax(cache["scaled"], dim=1)
-            cache["mean"] = self._torch.einsum("nm,nmi->ni", cache["weights"], cache["d"])
+            total = cache.get("total")
+            if total is None:
+                total = cache["total"] = cache["terms"].sum(dim=1)
+            w = cache["weights"] = cache["terms"] / total[:, None]
+            cache["mean_x"] = (w * cache["dx"]).sum(dim=1)
+            cache["mean_y"] = (w * cache["dy"]).sum(dim=1)
         return cache["weights"]
 
     def gradient(self, positions: ArrayLike) -> FloatArray:
@@ -219,7 +240,8 @@ class LSEEvaluator:
         cache = self._prepare(positions)
         if "gradient" not in cache:
             self._weights(cache)
-            cache["gradient"] = (-2.0 * cache["mean"]).cpu().numpy()
+            mean = self._torch.stack([cache["mean_x"], cache["mean_y"]], dim=1)
+            cache["gradient"] = (-2.0 * mean).cpu().numpy()
         return np.asarray(cache["gradient"])
 
     def hessian(self, positions: ArrayLike, weights: ArrayLike | None = None) -> FloatArray:
@@ -228,8 +250,11 @@ class LSEEvaluator:
         cache = self._prepare(positions)
         if "hessian" not in cache:
             w = self._weights(cache)
-            d, mean = cache["d"], cache["mean"]
-            second = torch.einsum("nm,nmi,nmj->nij", w, d, d) - mean[:, :, None] * mean[:, None, :]
+            dx, dy, mx, my = cache["dx"], cache["dy"], cache["mean_x"], cache["mean_y"]
+            sxx = (w * dx * dx).sum(dim=1) - mx * mx
+            sxy = (w * dx * dy).sum(dim=1) - mx * my
+            syy = (w * dy * dy).sum(dim=1) - my * my
+            second = torch.stack([sxx, sxy, sxy, syy], dim=1).reshape(-1, 2, 2)
             eye = torch.eye(2, dtype=torch.float64, device=self.device)
             cache["hessian"] = -2.0 * eye + 4.0 * self.beta * second
         hess = cache["hessian"]
