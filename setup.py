@@ -1,4 +1,5 @@
-"""Build of tmpc's qpOASES binding (``tmpc.solvers._qpoases``).
+"""Build of tmpc's C++ extensions: the qpOASES binding (``tmpc.solvers._qpoases``)
+and the hot-path kernels of the execution loop (``tmpc._kernels``, no dependency).
 
 All metadata lives in ``pyproject.toml``; this file only declares the C++
 extension, compiled against the libqpOASES and headers that ``cmeel-qpoases``
@@ -65,4 +66,10 @@ def qpoases_extension() -> Pybind11Extension:
     )
 
 
-setup(ext_modules=[qpoases_extension()], cmdclass={"build_ext": build_ext})
+def kernels_extension() -> Pybind11Extension:
+    return Pybind11Extension(
+        "tmpc._kernels", ["tmpc/_kernels.cpp"], extra_compile_args=["-O3"], cxx_std=17
+    )
+
+
+setup(ext_modules=[qpoases_extension(), kernels_extension()], cmdclass={"build_ext": build_ext})

@@ -18,12 +18,13 @@ A solver's status flag is never trusted alone: :func:`certify` is the check.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import InvalidProblemError
+from tmpc.kernels import compiled
 
 if TYPE_CHECKING:
     from tmpc.qp import QP
@@ -181,43 +182,72 @@ def certify(
     tolerances = PROFILES[tol] if isinstance(tol, str) else tol
     x = _vector(x, qp.n, "x")
     y = np.zeros(qp.m) if y is None else _vector(y, qp.m, "y")
-    Px = qp.P @ x
-    Gx = qp.G @ x
-    slack = qp.h - Gx
-    Gty = qp.G.T @ y
-    gradient = Px + qp.q + Gty
-    primal = float(np.max(-slack, initial=0.0))
-    gap = float(x @ Px + qp.q @ x + qp.h @ y)
-    eq_scale = 0.0
-    if qp.A is not None:
-        assert qp.b is not None
-        y_eq = np.zeros(qp.p) if y_eq is None else _vector(y_eq, qp.p, "y_eq")
-        primal = max(primal, float(np.max(np.abs(qp.A @ x - qp.b), initial=0.0)))
-        Aty = qp.A.T @ y_eq
-        gradient += Aty
-        gap += float(qp.b @ y_eq)
-        eq_scale = max(_norm(qp.b), _norm(Aty))
-    objective = float(0.5 * x @ Px + qp.q @ x)
-    rel, inf = tolerances.relative, _norm
+    duals_eq = _vector(y_eq, qp.p, "y_eq") if qp.A is not None and y_eq is not None else None
+    kernels = compiled()
+    if kernels is not None:
+        try:
+            values = kernels.kkt_residuals(qp.P, qp.q, qp.G, qp.h, x, y, qp.A, qp.b, duals_eq)
+        except ValueError as error:  # NaN/inf in the candidate, or a size mismatch
+            raise InvalidProblemError(str(error)) from None
+    else:
+        _check_finite(x, y, duals_eq)
+        values = _residuals_numpy(qp, x, y, duals_eq)
+    (slack, primal, dual, dual_sign, complementarity, gap, objective, h_inf, Gx_inf, Px_inf,
+     q_inf, Gty_inf, y_inf, qx_abs, eq_scale) = values  # fmt: skip
+    rel = tolerances.relative
+    scale_obj = max(abs(objective), 1.0)
     bounds = {
-        "primal": tolerances.primal + rel * max(inf(qp.h), inf(Gx), eq_scale),
-        "dual": tolerances.dual + rel * max(inf(Px), inf(qp.q), inf(Gty), eq_scale),
-        "dual_sign": tolerances.dual + rel * inf(y),
-        "complementarity": tolerances.gap + rel * max(abs(objective), 1.0),
-        "gap": tolerances.gap + rel * max(abs(objective), inf(qp.q @ x), 1.0),
+        "primal": tolerances.primal + rel * max(h_inf, Gx_inf, eq_scale),
+        "dual": tolerances.dual + rel * max(Px_inf, q_inf, Gty_inf, eq_scale),
+        "dual_sign": tolerances.dual + rel * y_inf,
+        "complementarity": tolerances.gap + rel * scale_obj,
+        "gap": tolerances.gap + rel * max(scale_obj, qx_abs),
     }
     return Certificate(
         primal_residual=primal,
-        dual_residual=inf(gradient),
-        dual_sign=float(np.max(-y, initial=0.0)),
-        complementarity=float(np.max(np.abs(y) * np.abs(slack), initial=0.0)),
-        duality_gap=abs(gap),
+        dual_residual=dual,
+        dual_sign=dual_sign,
+        complementarity=complementarity,
+        duality_gap=gap,
         objective=objective,
         slack=slack,
         y=y,
         tolerances=tolerances,
         bounds=bounds,
     )
+
+
+def _residuals_numpy(
+    qp: QP, x: NDArray[np.float64], y: NDArray[np.float64], y_eq: NDArray[np.float64] | None
+) -> tuple[Any, ...]:
+    """The residuals :func:`certify` compares, in NumPy (the reference of the C++ kernel).
+
+    Returns ``(slack, primal, stationarity, dual_sign, complementarity, |gap|,
+    objective, |h|, |Gx|, |Px|, |q|, |Gᵀy|, |y|, |qᵀx|, eq_scale)``.
+    """
+    Px = qp.P @ x
+    Gx = qp.G @ x
+    slack = qp.h - Gx
+    Gty = qp.G.T @ y
+    gradient = Px + qp.q + Gty
+    primal = float(np.max(-slack, initial=0.0))
+    qx = float(qp.q @ x)
+    gap = float(x @ Px) + qx + float(qp.h @ y)
+    eq_scale = 0.0
+    if qp.A is not None:
+        assert qp.b is not None
+        y_eq = np.zeros(qp.p) if y_eq is None else y_eq
+        primal = max(primal, float(np.max(np.abs(qp.A @ x - qp.b), initial=0.0)))
+        Aty = qp.A.T @ y_eq
+        gradient += Aty
+        gap += float(qp.b @ y_eq)
+        eq_scale = max(_norm(qp.b), _norm(Aty))
+    objective = 0.5 * float(x @ Px) + qx
+    return (
+        slack, primal, _norm(gradient), float(np.max(-y, initial=0.0)),
+        float(np.max(np.abs(y) * np.abs(slack), initial=0.0)), abs(gap), objective,
+        _norm(qp.h), _norm(Gx), _norm(Px), _norm(qp.q), _norm(Gty), _norm(y), abs(qx), eq_scale,
+    )  # fmt: skip
 
 
 def _norm(v: NDArray[np.float64] | float) -> float:
@@ -228,6 +258,10 @@ def _vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
     array = np.asarray(value, dtype=float)
     if array.shape != (size,):
         raise InvalidProblemError(f"{name} has shape {array.shape}, expected ({size},)")
-    if not np.all(np.isfinite(array)):
-        raise InvalidProblemError(f"{name} has NaN or infinite entries: it is not a solution")
     return array
+
+
+def _check_finite(*arrays: NDArray[np.float64] | None) -> None:
+    for name, array in zip(("x", "y", "y_eq"), arrays, strict=False):
+        if array is not None and not np.isfinite(array).all():
+            raise InvalidProblemError(f"{name} has NaN or infinite entries: it is not a solution")

@@ -124,14 +124,30 @@ class RowMetadata:
         return cls(stage_arr, tuple(f"row[{i}]" for i in range(m)), side, pair)
 
     def select(self, rows: IntArray) -> RowMetadata:
-        """Metadata of the sub-QP that keeps ``rows`` (indices, in that order)."""
+        """Metadata of the sub-QP that keeps ``rows`` (indices, in that order).
+
+        Built without validation (the arrays are consistent by construction):
+        this runs once per reduced QP on the execution loop's hot path.
+        """
         rows = np.asarray(rows, dtype=np.int64)
         position = np.full(self.m, -1, dtype=np.int64)
         position[rows] = np.arange(rows.size)
         old_pair = self.pair[rows]
         new_pair = np.where(old_pair >= 0, position[np.maximum(old_pair, 0)], -1)
-        side = np.where(new_pair >= 0, self.side[rows], 0)
-        return RowMetadata(self.stage[rows], tuple(self.quantity[i] for i in rows), side, new_pair)
+        selected = object.__new__(RowMetadata)
+        values = {
+            "stage": self.stage[rows],
+            "quantity": _pick(self.quantity, rows),
+            "side": np.where(new_pair >= 0, self.side[rows], 0),
+            "pair": new_pair,
+            "bound_column": None if self.bound_column is None else self.bound_column[rows],
+            "bound_coefficient": (
+                None if self.bound_coefficient is None else self.bound_coefficient[rows]
+            ),
+        }
+        for name, value in values.items():
+            object.__setattr__(selected, name, value)
+        return selected
 
     def label(self, row: int) -> str:
         """Human-readable name of one row, e.g. ``"u[2] upper @k=3"``."""

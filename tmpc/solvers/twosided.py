@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from tmpc.kernels import compiled
 from tmpc.qp import QP, RowMetadata
 
 __all__ = ["RowLayout", "TwoSidedForm", "row_layout", "to_two_sided"]
@@ -130,7 +131,16 @@ class RowLayout:
 
 
 def row_layout(rows: RowMetadata, n: int) -> RowLayout:
-    """The :class:`RowLayout` of rows whose ``bound_column`` is known (vectorised)."""
+    """The :class:`RowLayout` of rows whose ``bound_column`` is known (compiled kernel)."""
+    assert rows.bound_column is not None and rows.bound_coefficient is not None
+    kernels = compiled()
+    if kernels is None:
+        return row_layout_numpy(rows, n)
+    return RowLayout(*kernels.row_layout(rows.bound_column, rows.bound_coefficient, rows.pair, n))
+
+
+def row_layout_numpy(rows: RowMetadata, n: int) -> RowLayout:
+    """:func:`row_layout` in NumPy (the reference of the C++ kernel)."""
     assert rows.bound_column is not None and rows.bound_coefficient is not None
     m = rows.m
     index = np.arange(m)
