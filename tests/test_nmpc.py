@@ -123,6 +123,15 @@ def test_reach_radius_bounds_feasible_trajectories(problem: NMPCProblem) -> None
     assert farthest > 0.5 * problem.reach_radius()
 
 
+def test_braking_guess_is_consistent_and_stops(problem: NMPCProblem) -> None:
+    scene = blocked_scene()
+    guess = problem.braking_guess(scene)
+    states, inputs = problem.split(guess)
+    assert np.allclose(problem.rollout(scene.initial_state, inputs), states)
+    assert states[-1, 3] == pytest.approx(0.0, abs=1e-12) and np.all(inputs[:, 0] <= 0)
+    assert problem.obstacle_values(guess, scene).max() < 0  # collision-free from a clear start
+
+
 # -- learned removal, verification and repair ------------------------------------------------
 
 
@@ -150,6 +159,23 @@ def test_no_repair_rounds_falls_back_to_full(problem: NMPCProblem, solver: NMPCS
     pipeline = RemovalNMPC(solver, lambda s: wrong, PipelineConfig(max_repair_rounds=0))
     result = pipeline.solve(scene)
     assert result.outcome == "fallback" and result.kept == scene.n_obstacles
+    assert result.success and result.certificate.kkt
+
+
+def test_failed_merge_falls_back_to_unmerged() -> None:
+    """Starting inside a gap that LSE_β closes: the merged NLP is infeasible, the plain one not."""
+    problem = NMPCProblem(NMPCConfig(horizon=10, sampling_period=0.15, beta=2.0))
+    scene = Scene(
+        np.array([1.6, 0.0, 0.0, 1.0]),
+        np.array([3.5, 0.0]),
+        [[1.6, 0.62], [1.6, -0.62]],
+        [0.45] * 2,
+    )
+    keep_both = RemovalNMPC(
+        NMPCSolver(problem), lambda s: np.ones(2, dtype=bool), PipelineConfig(merge="casadi")
+    )
+    result = keep_both.solve(scene)
+    assert result.outcome == "unmerged" and result.solution.merge is None
     assert result.success and result.certificate.kkt
 
 
