@@ -13,9 +13,10 @@ and differ in their obstacle rows:
 ``lse``
     N rows, the per-stage merge :math:`\mathrm{LSE}_β` of the slots
     (:mod:`tmpc.nmpc.obstacles.lse`), CasADi-symbolic (compiled SX, CPU);
-    empty slots enter as −1000 m², below every real term by far (their
-    exponentials are clamped at e^{−50} of the largest term, see
-    :data:`~tmpc.nmpc.obstacles.lse.CUTOFF`).
+    empty slots enter as −1000 m²: below any obstacle within 31 m of the
+    robot, so their weight is nil (exponentials are clamped at e^{−50} of the
+    largest term, :data:`~tmpc.nmpc.obstacles.lse.CUTOFF`), and since an extra
+    term can only raise LSE, a slot never loosens the merged constraint.
 ``lse-torch``
     N rows, the same merge evaluated by a batched PyTorch
     :class:`~tmpc.nmpc.obstacles.lse.LSEEvaluator` (CPU or CUDA) through CasADi
