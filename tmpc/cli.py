@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("tmpc.models.train", "train an active-set / warm-start model or a baseline"),
     "figures": ("tmpc.figures", "draw the paper's figures from the result CSVs"),
     "report": ("tmpc.report", "write paper/report.md from the result CSVs"),
+    "reproduce": ("tmpc.reproduce", "every dataset, model, CSV, figure and the report"),
 }
 BENCH: dict[str, tuple[str, str]] = {
     "solvers": ("tmpc.bench.solvers", "the 62 qpbenchmark MPC problems with every solver"),
