@@ -72,4 +72,17 @@ def kernels_extension() -> Pybind11Extension:
     )
 
 
-setup(ext_modules=[qpoases_extension(), kernels_extension()], cmdclass={"build_ext": build_ext})
+def forward_extension() -> Pybind11Extension:
+    # The deployed forward of the Π^c / Π^w transformers (tmpc/models/deploy.py).
+    return Pybind11Extension(
+        "tmpc.models._forward",
+        ["tmpc/models/forward_ext.cpp"],
+        extra_compile_args=["-O3"],
+        cxx_std=17,
+    )
+
+
+setup(
+    ext_modules=[qpoases_extension(), kernels_extension(), forward_extension()],
+    cmdclass={"build_ext": build_ext},
+)

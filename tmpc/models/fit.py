@@ -1,0 +1,202 @@
+r"""The training loop of Π^c and Π^w: AdamW, cosine decay, early stopping.
+
+Losses (``TrainConfig.loss``), on logits ``ℓ`` and labels ``a ∈ {0, 1}``:
+
+* ``"bce"`` (default for Π^c) — binary cross-entropy with a positive-class
+  weight ``w`` (``positive_weight``), so that missing an active row (which
+  makes the reduced QP inexact) costs ``w`` times a false alarm (which only
+  keeps one row too many):
+  ``-w a log σ(ℓ) - (1 - a) log(1 - σ(ℓ))``;
+* ``"mse"`` — the paper's loss, ``(σ(ℓ) - a)²``;
+* Π^w always uses the mean squared error on standardised ``z*``.
+
+Determinism: the seed fixes the initial weights and the batch order
+(``torch.manual_seed`` and a seeded ``torch.Generator``); deterministic
+algorithms are requested and CPU training runs on ``threads`` threads (1 by
+default), so the same data, config and seed give the same weights.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+from torch import nn
+
+from tmpc.errors import ConfigError
+
+__all__ = ["FitResult", "TrainConfig", "fit", "make_loss", "resolve_device"]
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How a transformer is trained.
+
+    Attributes
+    ----------
+    epochs:
+        Maximum number of passes over the training split.
+    batch_size:
+        Instances per gradient step.
+    learning_rate:
+        Peak AdamW learning rate (cosine-decayed to 5 % over ``epochs``).
+    weight_decay:
+        AdamW decoupled weight decay.
+    patience:
+        Stop after this many epochs without a better validation loss.
+    loss:
+        ``"bce"`` (weighted binary cross-entropy) or ``"mse"`` (the paper's);
+        Π^c only.
+    positive_weight:
+        Weight of an active row's term in the BCE loss (``>= 1``).
+    threads:
+        CPU threads of PyTorch during training.
+    """
+
+    epochs: int = 400
+    batch_size: int = 256
+    learning_rate: float = 2e-3
+    weight_decay: float = 1e-4
+    patience: int = 40
+    loss: Literal["bce", "mse"] = "bce"
+    positive_weight: float = 4.0
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.epochs <= 0 or self.batch_size <= 0 or self.patience <= 0:
+            raise ConfigError("TrainConfig: epochs, batch_size and patience must be positive")
+        if self.learning_rate <= 0 or self.weight_decay < 0 or self.positive_weight < 1:
+            raise ConfigError(
+                "TrainConfig: learning_rate must be > 0, weight_decay >= 0, positive_weight >= 1"
+            )
+        if self.threads <= 0:
+            raise ConfigError("TrainConfig.threads must be positive")
+
+
+@dataclass
+class FitResult:
+    """What :func:`fit` returns besides the trained model (restored to its best epoch).
+
+    Attributes
+    ----------
+    train_loss, validation_loss:
+        Loss per epoch (mean over instances).
+    best_epoch:
+        Epoch (0-based) whose weights were kept.
+    seconds:
+        Wall-clock training time.
+    device:
+        Where it trained (``"cpu"``, ``"cuda"``).
+    """
+
+    train_loss: list[float] = field(default_factory=list)
+    validation_loss: list[float] = field(default_factory=list)
+    best_epoch: int = 0
+    seconds: float = 0.0
+    device: str = "cpu"
+
+
+LossFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def make_loss(kind: str, positive_weight: float = 1.0) -> LossFn:
+    """The loss of the module docstring: ``"bce"``, ``"mse"`` (Π^c) or ``"regression"``."""
+    if kind == "bce":
+        weight = torch.tensor(positive_weight)
+        return lambda logits, y: nn.functional.binary_cross_entropy_with_logits(
+            logits, y, pos_weight=weight.to(logits.device)
+        )
+    if kind == "mse":
+        return lambda logits, y: torch.mean((torch.sigmoid(logits) - y) ** 2)
+    if kind == "regression":
+        return lambda output, y: torch.mean((output - y) ** 2)
+    raise ConfigError(f"unknown loss {kind!r}; use 'bce', 'mse' or 'regression'")
+
+
+def resolve_device(device: str) -> torch.device:
+    """``"auto"`` → CUDA when present, else CPU; otherwise ``torch.device(device)``."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"--device {device}: no CUDA device here; use --device cpu or auto")
+    return torch.device(device)
+
+
+def _mean_loss(model: nn.Module, loss: LossFn, x: torch.Tensor, y: torch.Tensor) -> float:
+    model.eval()
+    total = 0.0
+    with torch.no_grad():
+        for start in range(0, x.shape[0], 4096):
+            part = slice(start, start + 4096)
+            total += float(loss(model(x[part]), y[part])) * (y[part].shape[0])
+    return total / max(x.shape[0], 1)
+
+
+def fit(
+    model: nn.Module,
+    loss: LossFn,
+    train: tuple[NDArray[np.float64], NDArray[np.float64]],
+    validation: tuple[NDArray[np.float64], NDArray[np.float64]],
+    config: TrainConfig,
+    seed: int,
+    device: str = "auto",
+    progress: bool = True,
+    label: str = "train",
+) -> FitResult:
+    """Train ``model`` in place on standardised inputs/targets; keep its best epoch."""
+    from tqdm.auto import tqdm
+
+    where = resolve_device(device)
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    start = time.perf_counter()
+    try:
+        model.to(where)
+        x, y = (torch.as_tensor(a, dtype=torch.float32, device=where) for a in train)
+        xv, yv = (torch.as_tensor(a, dtype=torch.float32, device=where) for a in validation)
+        optimizer = torch.optim.AdamW(
+            model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+        )
+        schedule = torch.optim.lr_scheduler.CosineAnnealingLR(
+            optimizer, T_max=config.epochs, eta_min=0.05 * config.learning_rate
+        )
+        generator = torch.Generator().manual_seed(seed)
+        result = FitResult(device=str(where))
+        best = (np.inf, copy.deepcopy(model.state_dict()))
+        bar = tqdm(range(config.epochs), desc=label, disable=not progress, leave=False)
+        for epoch in bar:
+            model.train()
+            order = torch.randperm(x.shape[0], generator=generator).to(where)
+            total = 0.0
+            for first in range(0, x.shape[0], config.batch_size):
+                batch = order[first : first + config.batch_size]
+                optimizer.zero_grad(set_to_none=True)
+                value = loss(model(x[batch]), y[batch])
+                value.backward()
+                optimizer.step()
+                total += float(value.detach()) * batch.numel()
+            schedule.step()
+            result.train_loss.append(total / x.shape[0])
+            result.validation_loss.append(_mean_loss(model, loss, xv, yv))
+            bar.set_postfix(
+                train=f"{result.train_loss[-1]:.4f}", val=f"{result.validation_loss[-1]:.4f}"
+            )
+            if result.validation_loss[-1] < best[0]:
+                best = (result.validation_loss[-1], copy.deepcopy(model.state_dict()))
+                result.best_epoch = epoch
+            elif epoch - result.best_epoch >= config.patience:
+                break
+        model.load_state_dict(best[1])
+        model.to("cpu").eval()
+    finally:
+        torch.set_num_threads(threads)
+    result.seconds = time.perf_counter() - start
+    return result
