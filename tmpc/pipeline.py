@@ -25,6 +25,10 @@ For one parameter θ of a :class:`~tmpc.qp.ParametricQP`:
    certified, :class:`~tmpc.errors.SolverFailedError` is raised — an
    uncertified answer is never returned.
 
+Answers of interior-point and ADMM backends are ε-optimal; they are polished
+into the exact solution on their active set (a KKT solve) when that certifies
+too (``PipelineConfig.polish``), so that every backend returns the same z*.
+
 The analytic variant (paper Section III-D) replaces step 3 by the KKT solve of
 the predicted active rows as equalities (:mod:`tmpc.analytic`), accepted only
 when the certificate of step 4 holds (all rows feasible, multipliers
@@ -44,6 +48,7 @@ from numpy.typing import ArrayLike, NDArray
 from tmpc.certificate import PROFILES, Certificate, Tolerances, certify
 from tmpc.errors import ConfigError, SolverFailedError
 from tmpc.models.predictor import Predictor
+from tmpc.polish import polish_working_set
 from tmpc.qp import QP, ParametricQP
 from tmpc.solvers import Solution, WarmStart, get_adapter
 from tmpc.solvers import solve as solve_qp
@@ -54,9 +59,18 @@ __all__ = ["PATHS", "PipelineConfig", "Result", "Timing", "TransformerMPC"]
 #: by the full QP, or by the analytic KKT path.
 PATHS = ("reduced", "repaired", "full", "analytic")
 WORKING_SET_THRESHOLD = 0.5
+#: Backends whose answers are vertices of the active set they report (exact up to
+#: rounding); answers of the others (interior-point, ADMM, and HiGHS, whose QP
+#: solver stops at tolerances that leave |z - z*| ~ 1e-6) are polished.
+ACTIVE_SET_SOLVERS = frozenset({"daqp", "qpoases", "quadprog"})
+#: Slack (relative to 1 + |h_i|) under which a row of an *uncertified* full answer
+#: is taken into the working set when polishing it.
+LOOSE_ACTIVE = 1e-4
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+#: (x, y, y_eq, certificate) of a certified answer of the original QP.
+Answer = tuple[FloatArray, FloatArray, "FloatArray | None", Certificate]
 
 
 @dataclass(frozen=True)
@@ -78,6 +92,12 @@ class PipelineConfig:
         Try the analytic KKT path (paper Section III-D) first.
     kkt_cache_size:
         Factorisations of distinct active sets kept by the analytic path.
+    polish:
+        Turn certified answers of interior-point / ADMM backends into the exact
+        solution on their active set (a KKT solve, :mod:`tmpc.polish`), kept only
+        when it certifies too. Their raw answers are ε-optimal: certified
+        residuals of 1e-6 can still leave |z − z*| ≈ 1e-3 on ill-conditioned
+        MPC Hessians. Also rescues a full answer that narrowly fails certification.
     tolerances:
         Name of the certification profile (``tmpc.certificate.PROFILES``).
     settings:
@@ -90,6 +110,7 @@ class PipelineConfig:
     use_working_set: bool = True
     analytic: bool = False
     kkt_cache_size: int = 512
+    polish: bool = True
     tolerances: str = "default"
     settings: dict[str, Any] = field(default_factory=dict)
 
@@ -122,6 +143,8 @@ class Timing:
         Repair rounds: building, solving and certifying the enlarged QPs.
     full:
         The fallback full solve and its certificate.
+    polish:
+        Polishing the final answer (interior-point / ADMM backends only).
     """
 
     inference: float = 0.0
@@ -130,11 +153,15 @@ class Timing:
     verify: float = 0.0
     repair: float = 0.0
     full: float = 0.0
+    polish: float = 0.0
 
     @property
     def total(self) -> float:
         """End-to-end seconds (the sum of the stages)."""
-        return self.inference + self.build + self.solve + self.verify + self.repair + self.full
+        return (
+            self.inference + self.build + self.solve + self.verify + self.repair + self.full
+            + self.polish
+        )  # fmt: skip
 
 
 @dataclass
@@ -296,37 +323,35 @@ class TransformerMPC:
         iterations = max(solution.iterations, 0)
 
         start = time.perf_counter()
-        certificate, violated = self._verify(qp, kept, solution)
+        answer, violated = self._verify(qp, kept, solution, timing)
         timing.verify += time.perf_counter() - start
         rounds = 0
         start = time.perf_counter()
-        while (
-            certificate is None and violated is not None and rounds < self.config.max_repair_rounds
-        ):
+        while answer is None and violated is not None and rounds < self.config.max_repair_rounds:
             rounds += 1
             assert solution.x is not None
             kept |= violated
             guess = violated | (certificate_active(qp, solution.x, self.tolerances) & kept)
             solution = self._solve_rows(qp, kept, guess, solution.x)
             iterations += max(solution.iterations, 0)
-            certificate, violated = self._verify(qp, kept, solution)
+            answer, violated = self._verify(qp, kept, solution, timing)
         timing.repair = time.perf_counter() - start
-        if certificate is not None:
-            assert solution.x is not None
-            return Result(
-                x=solution.x,
-                y=_expand(solution.y, kept, qp.m),
-                y_eq=solution.y_eq,
-                path="reduced" if rounds == 0 else "repaired",
-                kept=kept,
-                predicted=predicted,
-                rounds=rounds,
-                iterations=iterations,
-                timing=timing,
-                certificate=certificate,
-                reduced_solve_time=reduced_time,
-            )
-        return self._solve_full(qp, predicted, warm_x, rounds, iterations, timing, reduced_time)
+        if answer is None:
+            return self._solve_full(qp, predicted, warm_x, rounds, iterations, timing, reduced_time)
+        x, y, y_eq, certificate = answer
+        return Result(
+            x=x,
+            y=y,
+            y_eq=y_eq,
+            path="reduced" if rounds == 0 else "repaired",
+            kept=kept,
+            predicted=predicted,
+            rounds=rounds,
+            iterations=iterations,
+            timing=timing,
+            certificate=certificate,
+            reduced_solve_time=reduced_time,
+        )
 
     def _solve_rows(
         self, qp: QP, kept: BoolArray, likely: BoolArray, warm_x: FloatArray | None
@@ -344,12 +369,15 @@ class TransformerMPC:
         return adapter.solve(reduced, warm, self._settings)
 
     def _verify(
-        self, qp: QP, kept: BoolArray, solution: Solution
-    ) -> tuple[Certificate | None, BoolArray | None]:
-        """``(certificate, None)`` when optimal for the original QP, else ``(None, violated rows)``.
+        self, qp: QP, kept: BoolArray, solution: Solution, timing: Timing
+    ) -> tuple[Answer | None, BoolArray | None]:
+        """``(answer, None)`` when certified for the original QP, else ``(None, violated rows)``.
 
-        ``violated`` is ``None`` when repair cannot help (no answer, or an
-        answer that is feasible but not certified).
+        The answer is polished when the backend is not an active-set solver
+        (and, when the raw answer is feasible but narrowly uncertified, the
+        polished point may certify instead). ``violated`` is ``None`` when
+        repair cannot help (no answer, or a feasible answer that does not
+        certify even polished).
         """
         if solution.status != "optimal" or solution.x is None or solution.y is None:
             return None, None
@@ -359,11 +387,11 @@ class TransformerMPC:
         except ValueError:  # NaN in a backend's answer
             return None, None
         if certificate.optimal:
-            return certificate, None
+            return self._polished(qp, solution.x, y, solution.y_eq, certificate, timing), None
         violated = certificate.slack < -certificate.bounds["primal"]
-        if not violated.any() or (violated & kept).any():
-            return None, None
-        return None, violated
+        if violated.any():
+            return None, (violated if not (violated & kept).any() else None)
+        return self._rescued(qp, solution.x, y, timing), None
 
     def _solve_full(
         self,
@@ -397,26 +425,66 @@ class TransformerMPC:
                 check=False,
             )
         timing.full = time.perf_counter() - start
-        if not solution.optimal or solution.certificate is None:
+        answer = self._full_answer(qp, solution, timing)
+        if answer is None:
             raise SolverFailedError(
                 f"{self.config.solver} could not certify the full QP either (status "
                 f"{solution.status!r}, {solution.raw_status!r}); no answer is returned. Try "
                 "another solver or a looser tolerance profile."
             )
-        assert solution.x is not None and solution.y is not None
+        x, y, y_eq, certificate = answer
         return Result(
-            x=solution.x,
-            y=solution.y,
-            y_eq=solution.y_eq,
+            x=x,
+            y=y,
+            y_eq=y_eq,
             path="full",
             kept=np.ones(qp.m, dtype=bool),
             predicted=predicted,
             rounds=rounds,
             iterations=iterations + max(solution.iterations, 0),
             timing=timing,
-            certificate=solution.certificate,
+            certificate=certificate,
             reduced_solve_time=reduced_time,
         )
+
+    def _full_answer(self, qp: QP, solution: Solution, timing: Timing) -> Answer | None:
+        """The full solve's answer, polished; an uncertified one only if polishing certifies it."""
+        if solution.x is None or solution.y is None:
+            return None
+        if solution.optimal and solution.certificate is not None:
+            return self._polished(
+                qp, solution.x, solution.y, solution.y_eq, solution.certificate, timing
+            )
+        return self._rescued(qp, solution.x, solution.y, timing)
+
+    def _rescued(self, qp: QP, x: FloatArray, y: FloatArray, timing: Timing) -> Answer | None:
+        """A narrowly uncertified answer polished on its (loosely detected) active set."""
+        if not self.config.polish:
+            return None
+        start = time.perf_counter()
+        slack = qp.h - qp.G @ x
+        working = (slack <= LOOSE_ACTIVE * (1.0 + np.abs(qp.h))) | (y > self.tolerances.strong)
+        polished = polish_working_set(qp, working, self.tolerances)
+        timing.polish += time.perf_counter() - start
+        return polished
+
+    def _polished(
+        self,
+        qp: QP,
+        x: FloatArray,
+        y: FloatArray,
+        y_eq: FloatArray | None,
+        certificate: Certificate,
+        timing: Timing,
+    ) -> Answer:
+        """The exact KKT point on the answer's active set, when polishing applies and certifies."""
+        if not self.config.polish or self.config.solver in ACTIVE_SET_SOLVERS:
+            return x, y, y_eq, certificate
+        start = time.perf_counter()
+        working = certificate.active | (y > self.tolerances.strong)
+        polished = polish_working_set(qp, working, self.tolerances)
+        timing.polish += time.perf_counter() - start
+        return polished if polished is not None else (x, y, y_eq, certificate)
 
     def _try_analytic(
         self, qp: QP, probabilities: FloatArray, predicted: BoolArray, timing: Timing

@@ -29,13 +29,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.certificate import Certificate, certify
+from tmpc.certificate import Certificate, Tolerances, certify
 from tmpc.qp import QP
 
 if TYPE_CHECKING:
     from tmpc.solvers import Solution
 
-__all__ = ["ambiguous_rows", "kkt_point", "polish"]
+__all__ = ["ambiguous_rows", "kkt_point", "polish", "polish_working_set"]
 
 
 def ambiguous_rows(certificate: Certificate) -> NDArray[np.bool_]:
@@ -74,19 +74,38 @@ def polish(qp: QP, solution: Solution, max_iterations: int = 10) -> Solution | N
         return None
     tol = certificate.tolerances
     working = certificate.active | (certificate.y > tol.strong)
+    polished = polish_working_set(qp, working, tol, max_iterations)
+    if polished is None:
+        return None
+    z, y, y_eq, polished_certificate = polished
+    return dataclasses.replace(
+        solution,
+        x=z,
+        y=y,
+        y_eq=y_eq,
+        certificate=polished_certificate,
+        raw_status=f"{solution.raw_status}; polished",
+    )
+
+
+def polish_working_set(
+    qp: QP, working: NDArray[np.bool_], tol: Tolerances, max_iterations: int = 10
+) -> (
+    tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None, Certificate] | None
+):
+    """``(z, y, y_eq, certificate)`` of the exact KKT point from the working set ``working``.
+
+    The set is corrected like a primal-dual active-set method (violated rows
+    added, the most negative multiplier dropped) until the point certifies at
+    ``tol``; ``None`` when it does not within ``max_iterations``.
+    """
+    working = working.copy()
     for _ in range(max_iterations):
         z, y, y_eq = kkt_point(qp, np.flatnonzero(working))
-        polished = certify(qp, z, y, tol, y_eq=y_eq)
-        if polished.optimal:
-            return dataclasses.replace(
-                solution,
-                x=z,
-                y=y,
-                y_eq=y_eq,
-                certificate=polished,
-                raw_status=f"{solution.raw_status}; polished",
-            )
-        violated = ~working & (polished.slack < -tol.primal)
+        certificate = certify(qp, z, y, tol, y_eq=y_eq)
+        if certificate.optimal:
+            return z, y, y_eq, certificate
+        violated = ~working & (certificate.slack < -tol.primal)
         negative = working & (y < -tol.dual)
         if not violated.any() and not negative.any():
             return None

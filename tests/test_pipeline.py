@@ -1,0 +1,156 @@
+"""The execution loop returns the certified optimum of the original QP, whatever the prediction."""
+
+from __future__ import annotations
+
+from functools import cache
+
+import numpy as np
+import pytest
+from numpy.typing import ArrayLike, NDArray
+
+import tmpc.robots
+from tmpc.errors import ConfigError, InvalidParameterError
+from tmpc.models.predictor import KeepAllPredictor, OraclePredictor, Predictor
+from tmpc.pipeline import PipelineConfig, TransformerMPC
+from tmpc.solvers import SOLVERS, solve
+
+ROBOTS = ("upkie", "crazyflie", "atlas")
+#: Relative agreement with DAQP's exact full solution required of every answer.
+Z_TOLERANCE = {solver: 1e-6 for solver in SOLVERS}
+
+
+class FixedPredictor(Predictor):
+    """Returns preset probabilities (and no warm start) for known θ."""
+
+    def __init__(self, table: dict[bytes, NDArray[np.float64]], n_params: int, n_rows: int):
+        self.name = "fixed"
+        self.n_params = n_params
+        self.n_rows = n_rows
+        self.threshold = 0.5
+        self.table = table
+
+    def predict(self, theta: ArrayLike) -> tuple[NDArray[np.float64], None]:
+        key = np.ascontiguousarray(self.check_theta(theta), dtype=float).tobytes()
+        return self.table[key], None
+
+
+@cache
+def reference(robot_name: str) -> tuple[object, NDArray[np.float64], list]:
+    """A robot, 3 θ with non-empty active sets, and their DAQP solutions."""
+    robot = tmpc.robots.load(robot_name)
+    thetas, solutions = [], []
+    for theta in robot.sample(60, seed=11):
+        solution = solve(robot.qp.instantiate(theta), "daqp")
+        assert solution.certificate is not None
+        if solution.certificate.active.any():
+            thetas.append(theta)
+            solutions.append(solution)
+        if len(thetas) == 3:
+            break
+    return robot, np.array(thetas), solutions
+
+
+def wrong_predictions(active: NDArray[np.bool_], rng: np.random.Generator) -> dict[str, NDArray]:
+    """The true set, one with an active row missing, one with extra rows, and the empty set."""
+    missing = active.copy()
+    missing[np.flatnonzero(active)[0]] = False
+    extra = active.copy()
+    extra[rng.choice(active.size, size=min(10, active.size), replace=False)] = True
+    return {
+        "exact": active.astype(float),
+        "missing": missing.astype(float),
+        "extra": extra.astype(float),
+        "empty": np.zeros(active.size),
+    }
+
+
+def assert_same_optimum(result, expected, solver: str) -> None:
+    assert result.certificate.optimal
+    scale = max(1.0, float(np.max(np.abs(expected.x))))
+    assert np.max(np.abs(result.x - expected.x)) <= Z_TOLERANCE[solver] * scale
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_exact_whatever_the_prediction(robot_name: str, solver: str) -> None:
+    robot, thetas, solutions = reference(robot_name)
+    rng = np.random.default_rng(0)
+    cases = [wrong_predictions(s.certificate.active, rng) for s in solutions]
+    for case in ("exact", "missing", "extra", "empty"):
+        table = {
+            np.ascontiguousarray(theta).tobytes(): cases[i][case] for i, theta in enumerate(thetas)
+        }
+        predictor = FixedPredictor(table, robot.qp.n_params, robot.qp.m)
+        pipeline = TransformerMPC(robot.qp, predictor, solver)
+        for theta, expected in zip(thetas, solutions, strict=True):
+            result = pipeline.solve(theta)
+            assert_same_optimum(result, expected, solver)
+            if case == "exact":
+                assert result.path == "reduced"
+            if case in ("missing", "empty"):
+                assert result.path in ("repaired", "full")
+            assert result.timing.total > 0
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+def test_repair_adds_back_only_violated_rows(robot_name: str) -> None:
+    robot, thetas, solutions = reference(robot_name)
+    theta, expected = thetas[0], solutions[0]
+    table = {np.ascontiguousarray(theta).tobytes(): np.zeros(robot.qp.m)}
+    predictor = FixedPredictor(table, robot.qp.n_params, robot.qp.m)
+    config = PipelineConfig(max_repair_rounds=20)
+    result = TransformerMPC(robot.qp, predictor, config=config).solve(theta)
+    assert result.path == "repaired"
+    assert result.rounds >= 1
+    assert not result.predicted.any()
+    assert result.kept.sum() < robot.qp.m
+    assert_same_optimum(result, expected, "daqp")
+
+
+def test_no_repair_rounds_goes_to_the_full_qp() -> None:
+    robot, thetas, solutions = reference("crazyflie")
+    table = {np.ascontiguousarray(thetas[0]).tobytes(): np.zeros(robot.qp.m)}
+    predictor = FixedPredictor(table, robot.qp.n_params, robot.qp.m)
+    pipeline = TransformerMPC(robot.qp, predictor, config=PipelineConfig(max_repair_rounds=0))
+    result = pipeline.solve(thetas[0])
+    assert result.path == "full"
+    assert result.kept.all()
+    assert_same_optimum(result, solutions[0], "daqp")
+
+
+def test_oracle_and_keep_all_predictors() -> None:
+    robot, thetas, solutions = reference("upkie")
+    active = np.array([s.certificate.active for s in solutions])
+    oracle = TransformerMPC(robot.qp, OraclePredictor(thetas, active))
+    keep_all = TransformerMPC(robot.qp, KeepAllPredictor(robot.qp.n_params, robot.qp.m))
+    for theta, expected in zip(thetas, solutions, strict=True):
+        result = oracle.solve(theta)
+        assert result.path == "reduced"
+        assert result.rows_kept == int(expected.certificate.active.sum())
+        assert_same_optimum(result, expected, "daqp")
+        assert keep_all.solve(theta).rows_kept == robot.qp.m
+
+
+def test_duals_are_in_original_row_order() -> None:
+    robot, thetas, solutions = reference("atlas")
+    active = np.array([s.certificate.active for s in solutions])
+    result = TransformerMPC(robot.qp, OraclePredictor(thetas, active)).solve(thetas[0])
+    assert result.y.shape == (robot.qp.m,)
+    assert np.all(result.y[~result.kept] == 0)
+    np.testing.assert_allclose(result.y, solutions[0].y, atol=1e-6)
+
+
+def test_bad_inputs_are_rejected() -> None:
+    robot, thetas, _ = reference("upkie")
+    pipeline = TransformerMPC(robot.qp, KeepAllPredictor(robot.qp.n_params, robot.qp.m))
+    with pytest.raises(InvalidParameterError, match="shape"):
+        pipeline.solve(thetas[0][:-1])
+    bad = thetas[0].copy()
+    bad[0] = np.nan
+    with pytest.raises(InvalidParameterError, match="NaN"):
+        pipeline.solve(bad)
+    other = tmpc.robots.load("crazyflie")
+    with pytest.raises(ConfigError, match="another robot"):
+        TransformerMPC(other.qp, KeepAllPredictor(robot.qp.n_params, robot.qp.m))
+    with pytest.raises(ConfigError):
+        PipelineConfig(max_repair_rounds=-1)
