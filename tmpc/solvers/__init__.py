@@ -18,10 +18,12 @@ from tmpc.certificate import PROFILES, Tolerances, certify
 from tmpc.errors import (
     InfeasibleProblemError,
     SolverFailedError,
+    TmpcError,
     UnboundedProblemError,
 )
 from tmpc.qp import QP
 from tmpc.solvers.base import (
+    STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
@@ -35,6 +37,7 @@ from tmpc.solvers.base import (
 
 __all__ = [
     "CERTIFY_TOLERANCES",
+    "CONFORMANCE_EXCEPTIONS",
     "EXTRA_SOLVERS",
     "SOLVERS",
     "Solution",
@@ -51,9 +54,37 @@ SOLVERS: tuple[str, ...] = ("cvxopt", "daqp", "ecos", "highs", "piqp", "proxqp",
 EXTRA_SOLVERS: tuple[str, ...] = ("osqp", "clarabel", "quadprog")
 
 #: Tolerances at which each solver's answers are certified by default: what
-#: the backend reaches reliably with tmpc's default settings (see the
-#: conformance tests and ``tmpc bench solvers``).
-CERTIFY_TOLERANCES: dict[str, Tolerances] = {name: PROFILES["default"] for name in SOLVERS}
+#: the backend reaches reliably with tmpc's default settings. Every solver
+#: certifies all of qpbenchmark's 62 MPC problems (but the exceptions below)
+#: and the named fixtures of the tests at the ``default`` profile (1e-6
+#: absolute + 1e-6 relative), measured with the versions of ``run.json`` by
+#: ``tmpc bench solvers`` and ``tests/test_solvers.py``.
+CERTIFY_TOLERANCES: dict[str, Tolerances] = {
+    name: PROFILES["default"] for name in SOLVERS + EXTRA_SOLVERS
+}
+
+_QUADPROG_DEFINITE = (
+    "quadprog's Goldfarb-Idnani method needs P positive definite; this P is singular "
+    "(it raises 'matrix G is not positive definite')"
+)
+_HIGHS_QUADCMPC = (
+    "HiGHS 1.16's active-set QP solver ends with primal infeasibilities ~1e-4 on this "
+    "singular-Hessian quadruped QP and reports 'Solve error' (with or without presolve, "
+    "with any qp_regularization_value; with 1e-9 it cycles)"
+)
+#: Known (solver, problem) pairs whose answer does not certify at the solver's
+#: tolerance, with the reason. Problems are qpbenchmark MPC names or the
+#: fixture names of ``tests/conftest.py``; the conformance tests expect these
+#: to fail (an exception that starts to pass is reported) and the benchmark
+#: marks them.
+CONFORMANCE_EXCEPTIONS: dict[tuple[str, str], str] = {
+    ("highs", "QUADCMPC3"): _HIGHS_QUADCMPC,
+    ("highs", "QUADCMPC4"): _HIGHS_QUADCMPC,
+    ("quadprog", "QUADCMPC3"): _QUADPROG_DEFINITE,
+    ("quadprog", "QUADCMPC4"): _QUADPROG_DEFINITE,
+    ("quadprog", "flat_direction"): _QUADPROG_DEFINITE,
+    ("quadprog", "degenerate_lp"): _QUADPROG_DEFINITE,
+}
 
 
 _ADAPTER_MODULES = tuple(f"tmpc.solvers.{name}_" for name in SOLVERS + EXTRA_SOLVERS)
@@ -112,14 +143,30 @@ def solve(
         :class:`~tmpc.errors.UnboundedProblemError` or
         :class:`~tmpc.errors.SolverFailedError` instead of returning a
         solution that is not certified optimal. When false, the returned
-        solution's ``status`` and ``certificate`` say what happened.
+        solution's ``status`` and ``certificate`` say what happened. An
+        exception raised by the backend itself (a crash) becomes
+        :class:`~tmpc.errors.SolverFailedError`, or with ``check=False`` a
+        ``"failed"`` solution whose ``raw_status`` holds the exception.
     """
     _load_adapters()
     adapter = get_adapter(solver)
     if warm_start is not None:
         warm_start.check(qp)
     merged = {**adapter.default_settings, **(settings or {})}
-    solution = adapter.solve(qp, warm_start, merged)
+    try:
+        solution = adapter.solve(qp, warm_start, merged)
+    except TmpcError:
+        raise
+    except Exception as error:  # a backend crash: anything its binding raises
+        if check:
+            raise SolverFailedError(
+                f"{solver} crashed on a QP with n={qp.n}, m={qp.m}, p={qp.p}: "
+                f"{type(error).__name__}: {error}; try another solver, and report the "
+                "problem (qp.P, q, G, h, A, b) to the backend's maintainers"
+            ) from error
+        solution = Solution(
+            None, None, None, STATUS_FAILED, solver, raw_status=f"{type(error).__name__}: {error}"
+        )
     if solution.status == STATUS_OPTIMAL and solution.x is not None:
         if tolerances is None:
             tolerances = CERTIFY_TOLERANCES.get(solver, PROFILES["default"])

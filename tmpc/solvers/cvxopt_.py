@@ -13,7 +13,8 @@ default starting point (``x = 0``, ``s = z = 1``). qpsolvers passes only
 adapter passes ``x`` with its slack ``s = max(h - G x, ε)`` and, when
 ``warm_start.y`` is given, ``z = max(y, ε)`` (the cone interior).
 ``uses_primal_start`` and ``uses_dual_start`` are true; there is no working
-set.
+set. A warm-started solve that does not end optimal is retried cold
+(``warm_start_used`` is then false).
 
 ``coneqp`` has no infeasibility or unboundedness detection: it returns
 ``"unknown"`` or raises ``ValueError`` (singular KKT system). The adapter
@@ -94,6 +95,9 @@ class CvxoptAdapter(SolverAdapter):
         start = time.perf_counter()
         try:
             result = solvers.qp(*args, initvals=initvals, options=options, **constraints)
+            if initvals is not None and result["status"] != "optimal":
+                initvals = None  # a poor start: solve cold before giving up
+                result = solvers.qp(*args, options=options, **constraints)
         except (ValueError, ArithmeticError) as error:
             return self._failed(qp, f"{type(error).__name__}: {error}", start, setup_time)
         solve_time = time.perf_counter() - start

@@ -36,6 +36,7 @@ from tmpc.solvers.twosided import TwoSidedForm
 
 __all__ = [
     "FORMS",
+    "bounds_as_rows",
     "csc",
     "diagnose_failure",
     "lower_csc",
@@ -127,6 +128,33 @@ def one_sided_form(qp: QP) -> TwoSidedForm:
         constraint=np.arange(m, dtype=np.int64),
         side=np.ones(m, dtype=np.int64),
         scale=np.ones(m),
+    )
+
+
+def bounds_as_rows(form: TwoSidedForm, n: int) -> TwoSidedForm:
+    """``form`` with its simple bounds turned into general rows ``e_jᵀ x``.
+
+    Only columns with a finite bound get a row; they come first, in column
+    order, before the general rows of ``form``.
+    """
+    if not form.n_bounds:
+        return form
+    columns = np.flatnonzero(np.isfinite(form.lb) | np.isfinite(form.ub))
+    position = np.full(n, -1, dtype=np.int64)
+    position[columns] = np.arange(columns.size)
+    is_bound = form.constraint < form.n_bounds
+    constraint = np.where(
+        is_bound, position[np.minimum(form.constraint, n - 1)], form.constraint - n + columns.size
+    )
+    return TwoSidedForm(
+        lb=np.zeros(0),
+        ub=np.zeros(0),
+        C=np.vstack([np.eye(n)[columns], form.C]),
+        l=np.concatenate([form.lb[columns], form.l]),
+        u=np.concatenate([form.ub[columns], form.u]),
+        constraint=constraint.astype(np.int64),
+        side=form.side,
+        scale=form.scale,
     )
 
 

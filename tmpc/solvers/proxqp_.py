@@ -1,0 +1,156 @@
+r"""ProxQP (proximal augmented Lagrangian, ProxSuite), called directly.
+
+ProxQP's dense backend solves ``min ½xᵀHx + gᵀx`` s.t. ``A x = b``,
+``l <= C x <= u`` and, when built with ``box_constraints=True``,
+``l_box <= x <= u_box`` — the two-sided form of
+:func:`tmpc.solvers.twosided.to_two_sided`, which the adapter passes
+(``form="one_sided"`` passes ``G z <= h`` with ``l = -inf`` instead, for
+comparisons).
+
+Duals: stationarity reads ``Hx + g + Aᵀy + Cᵀz + z_box = 0``; ``z`` holds the
+``n_in`` general multipliers and then the ``n`` box ones, positive when the
+upper side binds — the signed convention of the two-sided form; ``y`` is
+``y_eq``.
+
+Warm start (checked with proxsuite 0.8.0): ``QP.solve(x, y, z)`` switches
+the initial guess to ``WARM_START`` and consumes the primal and the duals —
+with the exact ``(x, z)`` of a solved problem it stops at iteration 0, with
+``x`` alone the duals start from zero (it may then need *more* iterations
+than its equality-constrained cold start). ``warm_start.y`` is folded back
+into signed multipliers per constraint. With box constraints, ProxQP's dense
+``warm_start`` accepts only the ``n_in`` general multipliers, and a dual warm
+start then fails to converge (max_iter on LIPMWALK5 from its exact ``(x, z)``);
+so when ``warm_start.y`` is given the bounds are passed as general rows. A
+warm-started solve that does not end optimal is retried cold. ``uses_primal_start`` and
+``uses_dual_start`` are true; there is no working set (qpsolvers passes only
+``x``).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tmpc.qp import QP
+from tmpc.solvers.base import (
+    STATUS_FAILED,
+    STATUS_INFEASIBLE,
+    STATUS_MAX_ITER,
+    STATUS_OPTIMAL,
+    STATUS_UNBOUNDED,
+    Solution,
+    SolverAdapter,
+    WarmStart,
+    register,
+)
+from tmpc.solvers.support import (
+    bounds_as_rows,
+    one_sided_form,
+    pop_form,
+    signed_multipliers,
+)
+from tmpc.solvers.twosided import TwoSidedForm, to_two_sided
+
+
+def _status_map(proxqp: Any) -> dict[Any, str]:
+    return {
+        proxqp.PROXQP_SOLVED: STATUS_OPTIMAL,
+        proxqp.PROXQP_PRIMAL_INFEASIBLE: STATUS_INFEASIBLE,
+        proxqp.PROXQP_DUAL_INFEASIBLE: STATUS_UNBOUNDED,
+        proxqp.PROXQP_MAX_ITER_REACHED: STATUS_MAX_ITER,
+    }
+
+
+def _dual_start(form: TwoSidedForm, warm_start: WarmStart | None) -> NDArray[np.float64] | None:
+    """ProxQP's ``z`` of the general rows from per-row duals ``y >= 0`` (no boxes)."""
+    if warm_start is None or warm_start.y is None or not form.n_general:
+        return None
+    assert form.n_bounds == 0, "a dual warm start needs the bounds as rows"
+    return signed_multipliers(form, warm_start.y)
+
+
+@register
+class ProxqpAdapter(SolverAdapter):
+    """ProxQP's dense backend with box constraints, silent."""
+
+    name = "proxqp"
+    module = "proxsuite"
+    install_hint = "pip install proxsuite"
+    uses_primal_start = True
+    uses_dual_start = True
+    # ProxQP's default eps_abs = 1e-5 is far from the default profile; 1e-9
+    # with the duality-gap check certifies every conformance problem.
+    default_settings: ClassVar[dict[str, Any]] = {
+        "form": "two_sided",
+        "eps_abs": 1e-9,
+        "eps_rel": 0.0,
+        "check_duality_gap": True,
+        "eps_duality_gap_abs": 1e-9,
+        "eps_duality_gap_rel": 0.0,
+        # a guard (ProxQP's default is 10 000): conformance problems need < 20
+        "max_iter": 1000,
+    }
+
+    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        from proxsuite import proxqp
+
+        layout, options = pop_form(settings, "two_sided")
+        start = time.perf_counter()
+        form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
+        if warm_start is not None and warm_start.y is not None:
+            form = bounds_as_rows(form, qp.n)
+        solver = proxqp.dense.QP(qp.n, qp.p, form.n_general, bool(form.n_bounds))
+        solver.settings.verbose = False
+        for key, value in options.items():
+            setattr(solver.settings, key, value)
+        box = (form.lb, form.ub) if form.n_bounds else ()
+        general = (form.C, form.l, form.u) if form.n_general else (None, None, None)
+        try:
+            solver.init(qp.P, qp.q, qp.A, qp.b, *general, *box)
+        except (ValueError, RuntimeError, TypeError) as error:
+            return self._failed(error, time.perf_counter() - start)
+        x_start = None if warm_start is None else warm_start.x
+        z_start = _dual_start(form, warm_start)
+        used = x_start is not None or z_start is not None
+        setup_time = time.perf_counter() - start
+        start = time.perf_counter()
+        if used:
+            solver.solve(x_start, None, z_start)
+            if _status_map(proxqp).get(solver.results.info.status) != STATUS_OPTIMAL:
+                used = False
+                solver.settings.initial_guess = proxqp.EQUALITY_CONSTRAINED_INITIAL_GUESS
+                solver.solve()
+        else:
+            solver.solve()
+        solve_time = time.perf_counter() - start
+        result = solver.results
+        status = _status_map(proxqp).get(result.info.status, STATUS_FAILED)
+        iterations = int(result.info.iter)
+        raw = str(result.info.status)
+        if status != STATUS_OPTIMAL:
+            return Solution(
+                None, None, None, status, self.name, iterations, setup_time, solve_time, used, raw
+            )
+        z = np.asarray(result.z, dtype=float)
+        signed = np.concatenate([z[form.n_general :], z[: form.n_general]])
+        return Solution(
+            x=np.array(result.x, dtype=float),
+            y=form.row_duals(signed),
+            y_eq=np.array(result.y, dtype=float) if qp.p else None,
+            status=status,
+            solver=self.name,
+            iterations=iterations,
+            setup_time=setup_time,
+            solve_time=solve_time,
+            warm_start_used=used,
+            raw_status=raw,
+        )
+
+    def _failed(self, error: Exception, setup_time: float) -> Solution:
+        return Solution(
+            None, None, None, STATUS_FAILED, self.name, -1, setup_time, 0.0,
+            raw_status=f"{type(error).__name__}: {error}",
+        )  # fmt: skip

@@ -1,0 +1,94 @@
+r"""quadprog (Goldfarb–Idnani dual active set), called directly (an extra solver).
+
+quadprog solves ``min ½xᵀGx - aᵀx`` s.t. ``Cᵀx >= b`` with the first ``meq``
+columns of ``C`` equalities. tmpc passes ``G = P``, ``a = -q``,
+``C = [Aᵀ, -Gᵀ]``, ``b = [b, -h]``, ``meq = p``.
+
+Duals: quadprog's Lagrange multipliers ``λ >= 0`` (free on equalities) satisfy
+``P x + q = C λ``, i.e. ``P x + q + Gᵀλ_in - Aᵀλ_eq = 0``: tmpc's ``y`` is
+``λ_in`` and ``y_eq = -λ_eq``.
+
+Limits: the method needs ``P`` positive *definite* (it starts from the
+unconstrained minimiser ``-P⁻¹q``); a singular ``P`` raises "matrix G is not
+positive definite", reported as a failure (the quadruped QUADCMPC problems of
+the conformance set, and any LP-like flat direction). quadprog has no warm
+start (the Python ``solve_qp`` takes none): nothing is consumed. Its
+"constraints are inconsistent" error is reported as infeasible; the other
+failures are passed to :func:`tmpc.solvers.support.diagnose_failure`, so an
+unbounded QP (singular ``P``) is reported as such.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from tmpc.qp import QP
+from tmpc.solvers.base import (
+    STATUS_FAILED,
+    STATUS_INFEASIBLE,
+    STATUS_OPTIMAL,
+    Solution,
+    SolverAdapter,
+    WarmStart,
+    register,
+)
+from tmpc.solvers.support import diagnose_failure
+
+
+@register
+class QuadprogAdapter(SolverAdapter):
+    """quadprog's ``solve_qp`` (dense, exact active set; needs ``P`` definite)."""
+
+    name = "quadprog"
+    module = "quadprog"
+    install_hint = "pip install quadprog (or pip install 'tmpc[extras]')"
+    default_settings: ClassVar[dict[str, Any]] = {}
+
+    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        import quadprog
+
+        start = time.perf_counter()
+        parts, rhs = [], []
+        if qp.A is not None:
+            assert qp.b is not None
+            parts.append(qp.A)
+            rhs.append(qp.b)
+        if qp.m:
+            parts.append(-qp.G)
+            rhs.append(-qp.h)
+        C = np.ascontiguousarray(np.vstack(parts).T) if parts else None
+        b = np.concatenate(rhs) if rhs else None
+        P = np.ascontiguousarray(qp.P)
+        a = np.ascontiguousarray(-qp.q)
+        setup_time = time.perf_counter() - start
+        start = time.perf_counter()
+        try:
+            x, _, _, iterations, multipliers, _ = quadprog.solve_qp(P, a, C, b, qp.p, **settings)
+        except ValueError as error:
+            message = str(error)
+            if "inconsistent" in message:
+                status: str | None = STATUS_INFEASIBLE
+            else:
+                status = diagnose_failure(qp)
+                if status:
+                    message = f"{message}; diagnosed {status} by a linear program"
+            return Solution(
+                None, None, None, status or STATUS_FAILED, self.name, -1, setup_time,
+                time.perf_counter() - start, raw_status=f"ValueError: {message}",
+            )  # fmt: skip
+        solve_time = time.perf_counter() - start
+        multipliers = np.asarray(multipliers, dtype=float)
+        return Solution(
+            x=np.asarray(x, dtype=float),
+            y=multipliers[qp.p :].copy(),
+            y_eq=-multipliers[: qp.p] if qp.p else None,
+            status=STATUS_OPTIMAL,
+            solver=self.name,
+            iterations=int(iterations[0]),
+            setup_time=setup_time,
+            solve_time=solve_time,
+            raw_status="ok",
+        )
