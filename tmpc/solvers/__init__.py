@@ -83,7 +83,7 @@ CONFORMANCE_EXCEPTIONS: dict[tuple[str, str], str] = {
     ("quadprog", "QUADCMPC3"): _QUADPROG_DEFINITE,
     ("quadprog", "QUADCMPC4"): _QUADPROG_DEFINITE,
     ("quadprog", "flat_direction"): _QUADPROG_DEFINITE,
-    ("quadprog", "degenerate_lp"): _QUADPROG_DEFINITE,
+    ("quadprog", "lp"): _QUADPROG_DEFINITE,
 }
 
 

@@ -37,7 +37,7 @@ from tmpc.solvers.base import (
     WarmStart,
     register,
 )
-from tmpc.solvers.support import upper_csc
+from tmpc.solvers.support import diagnosed, upper_csc
 
 _STATUS = {
     "Solved": STATUS_OPTIMAL,
@@ -68,6 +68,10 @@ class ClarabelAdapter(SolverAdapter):
     }
 
     def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
+        return diagnosed(self._solve(qp, warm_start, settings), qp)
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
         import clarabel
 
         start = time.perf_counter()

@@ -39,7 +39,7 @@ from tmpc.solvers.base import (
     WarmStart,
     register,
 )
-from tmpc.solvers.support import diagnose_failure
+from tmpc.solvers.support import diagnosed
 
 #: Smallest slack / dual handed to CVXOPT in a warm start (it needs the interior).
 INTERIOR_MARGIN = 1e-8
@@ -105,7 +105,9 @@ class CvxoptAdapter(SolverAdapter):
         iterations = int(result.get("iterations", -1))
         if raw != "optimal":
             limit = iterations >= int(options.get("maxiters", 100))
-            failed = self._failed(qp, raw, start, setup_time, STATUS_MAX_ITER if limit else None)
+            failed = self._failed(
+                qp, raw, start, setup_time, STATUS_MAX_ITER if limit else STATUS_FAILED
+            )
             failed.iterations = iterations
             return failed
         return Solution(
@@ -122,19 +124,10 @@ class CvxoptAdapter(SolverAdapter):
         )
 
     def _failed(
-        self, qp: QP, raw: str, start: float, setup_time: float, fallback: str | None = None
+        self, qp: QP, raw: str, start: float, setup_time: float, status: str = STATUS_FAILED
     ) -> Solution:
-        diagnosis = diagnose_failure(qp)
-        status = diagnosis or fallback or STATUS_FAILED
-        if diagnosis:
-            raw = f"{raw}; diagnosed {diagnosis} by a linear program"
-        return Solution(
-            x=None,
-            y=None,
-            y_eq=None,
-            status=status,
-            solver=self.name,
-            setup_time=setup_time,
-            solve_time=time.perf_counter() - start,
-            raw_status=raw,
+        solve_time = time.perf_counter() - start
+        failed = Solution(
+            None, None, None, status, self.name, -1, setup_time, solve_time, False, raw
         )
+        return diagnosed(failed, qp)

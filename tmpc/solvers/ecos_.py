@@ -26,7 +26,7 @@ Write ``q = Fᵀw + q⊥`` (``w`` least squares, ``q⊥`` in the null space of
 Centring by ``w`` matters: on qpbenchmark's WHLIPBAL problems the plain
 ``min t + qᵀx, ½‖Fx‖² ≤ t`` form certifies 30 of 62 conformance problems at
 the default profile, the centred epigraph 54, the norm form 62 (measured with
-ECOS 2.0.14, default tolerances).
+ECOS 2.0.14 at its default tolerances, 1e-8).
 
 Duals: ECOS's optimality conditions read ``c + Aᵀy + Gᵀz = 0``, ``z ∈ K``;
 the orthant part of ``z`` multiplies the rows ``G x <= h`` (tmpc's ``y >= 0``
@@ -59,6 +59,7 @@ from tmpc.solvers.base import (
     WarmStart,
     register,
 )
+from tmpc.solvers.support import diagnosed
 
 #: Eigenvalues below this times the largest are treated as zero in ``F``.
 RANK_TOLERANCE = 1e-12
@@ -142,16 +143,21 @@ class EcosAdapter(SolverAdapter):
     name = "ecos"
     module = "ecos"
     install_hint = "pip install ecos"
-    # ECOS's own defaults (feastol = abstol = reltol = 1e-8, 100 iterations)
-    # certify at the default profile; they are spelled out to be explicit.
+    # ECOS's defaults (1e-8) leave the tiny fixtures' stationarity at ~1e-5
+    # in the norm form; 1e-10 certifies them and the 62 conformance problems
+    # (median 13 iterations against 11.5).
     default_settings: ClassVar[dict[str, Any]] = {
-        "feastol": 1e-8,
-        "abstol": 1e-8,
-        "reltol": 1e-8,
+        "feastol": 1e-10,
+        "abstol": 1e-10,
+        "reltol": 1e-10,
         "max_iters": 100,
     }
 
     def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
+        return diagnosed(self._solve(qp, warm_start, settings), qp)
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
         import ecos
 
         start = time.perf_counter()

@@ -52,7 +52,14 @@ from tmpc.solvers.base import (
     WarmStart,
     register,
 )
-from tmpc.solvers.support import lower_csc, one_sided_form, pop_form, silenced
+from tmpc.solvers.support import (
+    crossed_solution,
+    diagnosed,
+    lower_csc,
+    one_sided_form,
+    pop_form,
+    silenced,
+)
 from tmpc.solvers.twosided import TwoSidedForm, to_two_sided
 
 #: Relative slack under which a constraint counts as tight at the warm-start point.
@@ -146,11 +153,18 @@ class HighsAdapter(SolverAdapter):
             highspy.Highs()
 
     def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
+        return diagnosed(self._solve(qp, warm_start, settings), qp)
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
         import highspy
 
         layout, options = pop_form(settings, "two_sided")
         start = time.perf_counter()
         form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
+        crossed = crossed_solution(self.name, form, time.perf_counter() - start)
+        if crossed is not None:
+            return crossed
         model = _model(highspy, qp, form)
         # HiGHS ignores a hot start when the model has no rows (only column
         # bounds): same iterations and answer for any x (tested on WHLIPBAL0)

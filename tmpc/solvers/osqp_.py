@@ -17,8 +17,13 @@ check, 25 iterations, against 175 cold; ``x`` alone gives 125).
 
 Accuracy: ADMM alone reaches ``eps`` slowly; solution polishing (on by
 default here) solves the KKT system of the detected active set and is what
-certifies at the default profile. OSQP prints "Polishing not needed" whatever
-``verbose`` says; the call runs with the C-level stdout silenced.
+certifies at the default profile. When OSQP finds no active row there is
+nothing to polish ("Polishing not needed", e.g. an unconstrained or reduced
+QP) and the ``eps = 1e-5`` iterate is not accurate enough; the adapter then
+continues ADMM from that iterate to ``refine_eps`` (tmpc-level setting,
+``1e-8``; ``None`` disables), 25 more iterations on WHLIPBAL10. OSQP prints
+"Polishing not needed" whatever ``verbose`` says; the call runs with the
+C-level stdout silenced.
 """
 
 from __future__ import annotations
@@ -43,6 +48,8 @@ from tmpc.solvers.base import (
 )
 from tmpc.solvers.support import (
     bounds_as_rows,
+    crossed_solution,
+    diagnosed,
     one_sided_form,
     pop_form,
     signed_multipliers,
@@ -51,6 +58,8 @@ from tmpc.solvers.support import (
 )
 from tmpc.solvers.twosided import to_two_sided
 
+#: OSQP's ``status_polish`` when no active row was found (nothing to polish).
+POLISH_NOT_NEEDED = 2
 _STATUS = {
     "solved": STATUS_OPTIMAL,
     "solved inaccurate": STATUS_OPTIMAL,
@@ -81,16 +90,25 @@ class OsqpAdapter(SolverAdapter):
         "polishing": True,
         "polish_refine_iter": 10,
         "max_iter": 10_000,
+        "refine_eps": 1e-8,
     }
 
     def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
+        return diagnosed(self._solve(qp, warm_start, settings), qp)
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
         import osqp
 
         layout, options = pop_form(settings, "two_sided")
+        refine_eps = options.pop("refine_eps", None)
         start = time.perf_counter()
         form = bounds_as_rows(
             to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp), qp.n
         )
+        crossed = crossed_solution(self.name, form, time.perf_counter() - start)
+        if crossed is not None:
+            return crossed
         rows, lower, upper = form.C, form.l, form.u
         if qp.A is not None:
             rows = np.vstack([rows, qp.A])
@@ -116,10 +134,14 @@ class OsqpAdapter(SolverAdapter):
         start = time.perf_counter()
         with silenced():
             result = solver.solve(raise_error=False)
+            iterations = int(result.info.iter)
+            if refine_eps is not None and result.info.status_polish == POLISH_NOT_NEEDED:
+                solver.update_settings(eps_abs=refine_eps, eps_rel=refine_eps)
+                result = solver.solve(raise_error=False)  # continues from the iterate
+                iterations += int(result.info.iter)
         solve_time = time.perf_counter() - start
         raw = str(result.info.status)
         status = _STATUS.get(raw, STATUS_FAILED)
-        iterations = int(result.info.iter)
         if status != STATUS_OPTIMAL:
             return Solution(
                 None, None, None, status, self.name, iterations, setup_time, solve_time, used, raw

@@ -35,7 +35,7 @@ from tmpc.solvers.base import (
     WarmStart,
     register,
 )
-from tmpc.solvers.support import one_sided_form, pop_form
+from tmpc.solvers.support import crossed_solution, diagnosed, one_sided_form, pop_form
 from tmpc.solvers.twosided import to_two_sided
 
 
@@ -65,11 +65,18 @@ class PiqpAdapter(SolverAdapter):
     }
 
     def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
+        return diagnosed(self._solve(qp, warm_start, settings), qp)
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
         import piqp
 
         layout, options = pop_form(settings, "two_sided")
         start = time.perf_counter()
         form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
+        crossed = crossed_solution(self.name, form, time.perf_counter() - start)
+        if crossed is not None:
+            return crossed
         solver = piqp.DenseSolver()
         solver.settings.verbose = False
         solver.settings.compute_timings = False

@@ -48,6 +48,8 @@ from tmpc.solvers.base import (
 )
 from tmpc.solvers.support import (
     bounds_as_rows,
+    crossed_solution,
+    diagnosed,
     one_sided_form,
     pop_form,
     signed_multipliers,
@@ -95,11 +97,18 @@ class ProxqpAdapter(SolverAdapter):
     }
 
     def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
+        return diagnosed(self._solve(qp, warm_start, settings), qp)
+
+    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
         from proxsuite import proxqp
 
         layout, options = pop_form(settings, "two_sided")
         start = time.perf_counter()
         form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
+        crossed = crossed_solution(self.name, form, time.perf_counter() - start)
+        if crossed is not None:
+            return crossed
         if warm_start is not None and warm_start.y is not None:
             form = bounds_as_rows(form, qp.n)
         solver = proxqp.dense.QP(qp.n, qp.p, form.n_general, bool(form.n_bounds))

@@ -14,7 +14,7 @@ positive definite", reported as a failure (the quadruped QUADCMPC problems of
 the conformance set, and any LP-like flat direction). quadprog has no warm
 start (the Python ``solve_qp`` takes none): nothing is consumed. Its
 "constraints are inconsistent" error is reported as infeasible; the other
-failures are passed to :func:`tmpc.solvers.support.diagnose_failure`, so an
+failures are passed to :func:`tmpc.solvers.support.diagnosed`, so an
 unbounded QP (singular ``P``) is reported as such.
 """
 
@@ -35,7 +35,7 @@ from tmpc.solvers.base import (
     WarmStart,
     register,
 )
-from tmpc.solvers.support import diagnose_failure
+from tmpc.solvers.support import diagnosed
 
 
 @register
@@ -68,19 +68,15 @@ class QuadprogAdapter(SolverAdapter):
         try:
             x, _, _, iterations, multipliers, _ = quadprog.solve_qp(P, a, C, b, qp.p, **settings)
         except ValueError as error:
-            message = str(error)
-            if "inconsistent" in message:
-                status: str | None = STATUS_INFEASIBLE
-            else:
-                status = diagnose_failure(qp)
-                if status:
-                    message = f"{message}; diagnosed {status} by a linear program"
-            return Solution(
-                None, None, None, status or STATUS_FAILED, self.name, -1, setup_time,
-                time.perf_counter() - start, raw_status=f"ValueError: {message}",
+            status = STATUS_INFEASIBLE if "inconsistent" in str(error) else STATUS_FAILED
+            failed = Solution(
+                None, None, None, status, self.name, -1, setup_time,
+                time.perf_counter() - start, raw_status=f"ValueError: {error}",
             )  # fmt: skip
+            return diagnosed(failed, qp)
         solve_time = time.perf_counter() - start
-        multipliers = np.asarray(multipliers, dtype=float)
+        # without constraints quadprog still returns one (zero) multiplier
+        multipliers = np.asarray(multipliers, dtype=float)[: qp.p + qp.m]
         return Solution(
             x=np.asarray(x, dtype=float),
             y=multipliers[qp.p :].copy(),

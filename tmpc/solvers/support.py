@@ -9,9 +9,12 @@
   signed multipliers of a :class:`~tmpc.solvers.twosided.TwoSidedForm`, the
   inverse of :meth:`~tmpc.solvers.twosided.TwoSidedForm.row_duals`, for dual
   warm starts.
-* :func:`diagnose_failure` — for backends that cannot tell an infeasible or
-  unbounded QP from a numerical failure (CVXOPT's ``coneqp``, quadprog): two
-  small linear programs decide which it is.
+* :func:`diagnose_failure` / :func:`diagnosed` — for backends that cannot
+  tell an infeasible or unbounded QP from a numerical failure (CVXOPT's
+  ``coneqp``, quadprog, ECOS and HiGHS on unbounded QPs, ProxQP): two small
+  linear programs decide which it is.
+* :func:`crossed_limits` — a constraint whose lower limit exceeds its upper
+  one (an infeasible QP the two-sided backends cannot be given).
 * :func:`pop_form` — the tmpc-level setting ``"form"`` (``"two_sided"`` or
   ``"one_sided"``) that adapters of backends with native bounds accept.
 """
@@ -21,6 +24,7 @@ from __future__ import annotations
 import ctypes
 import os
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -31,14 +35,23 @@ from numpy.typing import NDArray
 
 from tmpc.errors import ConfigError
 from tmpc.qp import QP
-from tmpc.solvers.base import STATUS_INFEASIBLE, STATUS_UNBOUNDED
+from tmpc.solvers.base import (
+    STATUS_FAILED,
+    STATUS_INFEASIBLE,
+    STATUS_MAX_ITER,
+    STATUS_UNBOUNDED,
+    Solution,
+)
 from tmpc.solvers.twosided import TwoSidedForm
 
 __all__ = [
     "FORMS",
     "bounds_as_rows",
+    "crossed_limits",
+    "crossed_solution",
     "csc",
     "diagnose_failure",
+    "diagnosed",
     "lower_csc",
     "one_sided_form",
     "pop_form",
@@ -168,6 +181,55 @@ def pop_form(settings: dict[str, Any], default: str) -> tuple[str, dict[str, Any
             "'two_sided' passes bounds and two-sided rows natively, 'one_sided' passes G z <= h"
         )
     return form, rest
+
+
+def crossed_limits(form: TwoSidedForm) -> str | None:
+    """A message when some constraint of ``form`` has its lower limit above its upper one.
+
+    Two one-sided rows ``g z <= u`` and ``-g z <= -l`` with ``l > u`` are an
+    infeasibility certificate on their own; backends given such bounds crash
+    (OSQP's data check) or return nonsense (ProxQP), so the adapters answer
+    ``"infeasible"`` without calling them.
+    """
+    lower = np.concatenate([form.lb, form.l])
+    upper = np.concatenate([form.ub, form.u])
+    gap = lower - upper
+    scale = 1e-12 * np.maximum(np.maximum(np.abs(lower), np.abs(upper)), 1.0)
+    crossed = np.flatnonzero(np.nan_to_num(gap, nan=-np.inf) > scale)
+    if not crossed.size:
+        return None
+    j = int(crossed[0])
+    rows = np.flatnonzero(form.constraint == j)
+    return (
+        f"{crossed.size} constraint(s) with lower limit above upper limit "
+        f"(first: {lower[j]:.6g} > {upper[j]:.6g}, rows {rows.tolist()})"
+    )
+
+
+def crossed_solution(name: str, form: TwoSidedForm, setup_time: float) -> Solution | None:
+    """An ``"infeasible"`` answer when :func:`crossed_limits` finds crossed limits."""
+    message = crossed_limits(form)
+    if message is None:
+        return None
+    return Solution(None, None, None, STATUS_INFEASIBLE, name, 0, setup_time, raw_status=message)
+
+
+def diagnosed(solution: Solution, qp: QP) -> Solution:
+    """``solution`` with a ``"failed"``/``"max_iter"`` status replaced by the diagnosis.
+
+    Calls :func:`diagnose_failure`; its time is added to ``solve_time`` and
+    the finding to ``raw_status``. Other statuses pass through unchanged.
+    """
+    if solution.status not in (STATUS_FAILED, STATUS_MAX_ITER):
+        return solution
+    start = time.perf_counter()
+    diagnosis = diagnose_failure(qp)
+    solution.solve_time += time.perf_counter() - start
+    if diagnosis is not None:
+        solution.raw_status = f"{solution.raw_status}; diagnosed {diagnosis} by a linear program"
+        solution.status = diagnosis
+        solution.x = solution.y = solution.y_eq = None
+    return solution
 
 
 def diagnose_failure(qp: QP) -> str | None:

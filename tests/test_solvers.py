@@ -1,0 +1,244 @@
+"""Every solver on tiny QPs with known optima, on qpbenchmark's 62 MPC problems, and on errors.
+
+Parametrised over the paper's seven solvers and the installed extras. A
+``(solver, problem)`` pair listed in ``CONFORMANCE_EXCEPTIONS`` is expected to
+fail (strict xfail: an exception that starts to pass is reported).
+"""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tmpc.errors import (
+    DataNotFoundError,
+    InfeasibleProblemError,
+    SolverFailedError,
+    SolverNotAvailableError,
+    UnboundedProblemError,
+)
+from tmpc.qp import QP
+from tmpc.solvers import (
+    CERTIFY_TOLERANCES,
+    CONFORMANCE_EXCEPTIONS,
+    EXTRA_SOLVERS,
+    SOLVERS,
+    WarmStart,
+    available_solvers,
+    get_adapter,
+    solve,
+)
+from tmpc.solvers import base as solvers_base
+
+INSTALLED = available_solvers()
+ALL = [s for s in SOLVERS + EXTRA_SOLVERS if s in INSTALLED or s in SOLVERS]
+
+#: Where each backend's solve call lives, to make it crash.
+BACKEND_CALLS = {
+    "cvxopt": ("cvxopt.solvers", "qp"),
+    "daqp": ("daqp", "solve"),
+    "ecos": ("ecos", "solve"),
+    "highs": ("highspy", "Highs"),
+    "piqp": ("piqp", "DenseSolver"),
+    "proxqp": ("proxsuite", "proxqp.dense.QP"),
+    "qpoases": ("tmpc.solvers.qpoases_", "load_extension"),
+    "osqp": ("osqp", "OSQP"),
+    "clarabel": ("clarabel", "DefaultSolver"),
+    "quadprog": ("quadprog", "solve_qp"),
+}
+#: Interior-point solvers stop short of a weakly active row: x is off by ~√gap there.
+WEAK_ROW_ATOL = 1e-3
+
+
+def _require(solver: str) -> None:
+    if solver not in INSTALLED:
+        pytest.skip(f"{solver} is not installed or its adapter is not written yet")
+
+
+def _expect_exception(request: pytest.FixtureRequest, solver: str, problem: str) -> None:
+    reason = CONFORMANCE_EXCEPTIONS.get((solver, problem))
+    if reason is not None:
+        request.applymarker(pytest.mark.xfail(strict=True, reason=reason))
+
+
+def test_paper_solvers_are_seven_and_have_a_tolerance() -> None:
+    assert SOLVERS == ("cvxopt", "daqp", "ecos", "highs", "piqp", "proxqp", "qpoases")
+    assert set(SOLVERS + EXTRA_SOLVERS) <= set(CERTIFY_TOLERANCES)
+    assert {solver for solver, _ in CONFORMANCE_EXCEPTIONS} <= set(SOLVERS + EXTRA_SOLVERS)
+
+
+@pytest.mark.parametrize("solver", ALL)
+def test_named_fixture_optimum(solver, named_qp, request) -> None:
+    _require(solver)
+    _expect_exception(request, solver, named_qp.name)
+    solution = solve(named_qp.qp, solver)  # raises unless certified
+    atol = WEAK_ROW_ATOL if named_qp.name == "degenerate" else 1e-5
+    np.testing.assert_allclose(solution.x, named_qp.x, atol=atol)
+    np.testing.assert_allclose(solution.y, named_qp.y, atol=atol)
+    if named_qp.y_eq is not None:
+        np.testing.assert_allclose(solution.y_eq, named_qp.y_eq, atol=atol)
+    assert abs(named_qp.qp.objective(solution.x) - named_qp.qp.objective(named_qp.x)) <= 1e-6
+    assert solution.solver == solver and solution.setup_time >= 0 and solution.solve_time > 0
+
+
+def _conformance_names() -> list[str]:
+    from tmpc.qpbenchmark import problem_names
+
+    try:
+        return problem_names()
+    except DataNotFoundError:
+        return []
+
+
+CONFORMANCE = _conformance_names()
+
+
+@pytest.mark.skipif(not CONFORMANCE, reason="qpbenchmark MPC data not found (TMPC_DATA_DIR)")
+@pytest.mark.parametrize("problem", CONFORMANCE)
+@pytest.mark.parametrize("solver", ALL)
+def test_conformance(solver, problem, request) -> None:
+    from tmpc.qpbenchmark import load_problem
+
+    _require(solver)
+    _expect_exception(request, solver, problem)
+    qp = load_problem(problem)
+    solution = solve(qp, solver, check=False)
+    assert solution.optimal, (solution.status, solution.raw_status)
+    assert solution.certificate is not None and solution.certificate.optimal
+
+
+@pytest.mark.parametrize("solver", ALL)
+def test_infeasible_raises(solver, infeasible_qp) -> None:
+    _require(solver)
+    with pytest.raises(InfeasibleProblemError, match="infeasible"):
+        solve(infeasible_qp, solver)
+    assert solve(infeasible_qp, solver, check=False).status == "infeasible"
+
+
+@pytest.mark.parametrize("solver", ALL)
+def test_infeasible_general_rows_raise(solver) -> None:
+    # x0 + x1 <= -1 with x >= 0: no two rows of the same constraint cross
+    qp = QP(np.eye(2), np.zeros(2), np.array([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]),
+            np.array([-1.0, 0.0, 0.0]))  # fmt: skip
+    _require(solver)
+    with pytest.raises(InfeasibleProblemError):
+        solve(qp, solver)
+
+
+@pytest.mark.parametrize("solver", ALL)
+def test_unbounded_raises(solver, unbounded_qp) -> None:
+    _require(solver)
+    with pytest.raises(UnboundedProblemError, match="unbounded"):
+        solve(unbounded_qp, solver)
+
+
+def test_unknown_solver() -> None:
+    qp = QP(np.eye(1), np.zeros(1), np.zeros((0, 1)), np.zeros(0))
+    with pytest.raises(SolverNotAvailableError, match="unknown solver 'gurobi'"):
+        solve(qp, "gurobi")
+
+
+def test_uninstalled_solver(monkeypatch) -> None:
+    cls = solvers_base.registered()["ecos"]
+    monkeypatch.setattr(cls, "module", "ecos_is_not_installed_here")
+    monkeypatch.setattr(solvers_base, "_INSTANCES", {})
+    qp = QP(np.eye(1), np.zeros(1), np.zeros((0, 1)), np.zeros(0))
+    with pytest.raises(SolverNotAvailableError, match="pip install ecos"):
+        solve(qp, "ecos")
+    assert "ecos" not in available_solvers()
+
+
+def _crash(*args, **kwargs):
+    raise RuntimeError("segfault simulated by the test")
+
+
+@pytest.mark.parametrize("solver", ALL)
+def test_backend_crash_raises_solver_failed(solver, monkeypatch, named_qps) -> None:
+    _require(solver)
+    qp = named_qps["box"].qp
+    get_adapter(solver)  # built before the backend breaks
+    module, path = BACKEND_CALLS[solver]
+    owner = importlib.import_module(module)
+    *parents, attribute = path.split(".")
+    for parent in parents:
+        owner = getattr(owner, parent)
+    monkeypatch.setattr(owner, attribute, _crash)
+    with pytest.raises(SolverFailedError, match="segfault simulated"):
+        solve(qp, solver)
+    failed = solve(qp, solver, check=False)
+    assert failed.status == "failed" and "segfault simulated" in str(failed.raw_status)
+
+
+@pytest.mark.parametrize("solver", ALL)
+def test_warm_start_flag_is_truthful(solver, named_qps) -> None:
+    _require(solver)
+    named_qp = named_qps["two_sided_rows"]
+    adapter = get_adapter(solver)
+    primal = WarmStart(x=named_qp.x)
+    solution = solve(named_qp.qp, solver, primal)
+    assert solution.warm_start_used == adapter.uses_primal_start
+    cold = solve(named_qp.qp, solver)
+    assert not cold.warm_start_used
+    np.testing.assert_allclose(solution.x, named_qp.x, atol=1e-5)
+
+
+def test_daqp_true_working_set_saves_iterations(named_qp) -> None:
+    """With the optimal active set as initial working set DAQP iterates less (counted)."""
+    active = named_qp.active
+    if not named_qp.independent or not active.any():
+        pytest.skip("needs a non-empty, independent active set")
+    cold = solve(named_qp.qp, "daqp")
+    warm = solve(named_qp.qp, "daqp", WarmStart(active=active))
+    assert warm.warm_start_used
+    assert warm.iterations < cold.iterations
+    np.testing.assert_allclose(warm.x, named_qp.x, atol=1e-9)
+
+
+@pytest.mark.skipif(not CONFORMANCE, reason="qpbenchmark MPC data not found (TMPC_DATA_DIR)")
+@pytest.mark.parametrize("problem", ["LIPMWALK0", "LIPMWALK5", "WHLIPBAL0", "WHLIPBAL1"])
+def test_daqp_true_working_set_on_mpc(problem) -> None:
+    from tmpc.qpbenchmark import load_problem
+
+    qp = load_problem(problem)
+    cold = solve(qp, "daqp")
+    assert cold.certificate is not None
+    warm = solve(qp, "daqp", WarmStart(active=cold.certificate.active))
+    assert warm.warm_start_used and warm.iterations < cold.iterations
+
+
+def test_warm_start_is_validated() -> None:
+    qp = QP(np.eye(2), np.zeros(2), np.eye(2), np.ones(2))
+    with pytest.raises(ValueError, match=r"warm_start.x has shape \(3,\)"):
+        solve(qp, "daqp", WarmStart(x=np.zeros(3)))
+    with pytest.raises(ValueError, match="boolean mask"):
+        solve(qp, "daqp", WarmStart(active=np.array([1, 0])))
+
+
+def test_settings_override_defaults() -> None:
+    qp = QP(np.eye(2), -np.ones(2), np.eye(2), np.full(2, 0.5))
+    loose = solve(qp, "osqp", settings={"eps_abs": 1e-3, "eps_rel": 1e-3, "polishing": False},
+                  check=False)  # fmt: skip
+    assert loose.status in ("optimal", "uncertified")
+    with pytest.raises(ValueError, match="form="):
+        solve(qp, "highs", settings={"form": "three_sided"})
+
+
+def test_backends_are_silent() -> None:
+    """HiGHS's banner (first instance of a process) and OSQP's polishing note stay quiet."""
+    script = (
+        "import numpy as np\n"
+        "from tmpc.qp import QP\n"
+        "from tmpc.solvers import solve, available_solvers\n"
+        "qp = QP(np.eye(2), -np.ones(2), np.eye(2), np.full(2, 5.0))\n"  # no active row
+        "for name in available_solvers():\n"
+        "    solve(qp, name)\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert result.stdout == ""
+    assert result.stderr == ""
