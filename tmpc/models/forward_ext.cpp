@@ -14,6 +14,8 @@
 #include <pybind11/pybind11.h>
 
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -34,15 +36,25 @@ constexpr int kOutputSigmoid = 0;
 #endif
 
 // y[r, :] = b + x[r, :] @ W for r < rows; W is (in, out) row-major.
-TMPC_CLONES void affine(const double* x, int rows, int in, const double* W, const double* b,
-                        int out, double* y) {
+TMPC_CLONES void affine(const double* __restrict__ x, int rows, int in,
+                        const double* __restrict__ W, const double* __restrict__ b, int out,
+                        double* __restrict__ y) {
   for (int r = 0; r < rows; ++r) {
-    double* yr = y + static_cast<size_t>(r) * out;
-    const double* xr = x + static_cast<size_t>(r) * in;
+    double* __restrict__ yr = y + static_cast<size_t>(r) * out;
+    const double* __restrict__ xr = x + static_cast<size_t>(r) * in;
     for (int j = 0; j < out; ++j) yr[j] = b[j];
-    for (int i = 0; i < in; ++i) {
+    int i = 0;
+    for (; i + 4 <= in; i += 4) {  // four rows of W per pass over y: a quarter of the y traffic
+      const double x0 = xr[i], x1 = xr[i + 1], x2 = xr[i + 2], x3 = xr[i + 3];
+      const double* __restrict__ W0 = W + static_cast<size_t>(i) * out;
+      const double* __restrict__ W1 = W0 + out;
+      const double* __restrict__ W2 = W1 + out;
+      const double* __restrict__ W3 = W2 + out;
+      for (int j = 0; j < out; ++j) yr[j] += x0 * W0[j] + x1 * W1[j] + x2 * W2[j] + x3 * W3[j];
+    }
+    for (; i < in; ++i) {
       const double xi = xr[i];
-      const double* Wi = W + static_cast<size_t>(i) * out;
+      const double* __restrict__ Wi = W + static_cast<size_t>(i) * out;
       for (int j = 0; j < out; ++j) yr[j] += xi * Wi[j];
     }
   }
@@ -66,38 +78,88 @@ void normalize(const double* x, int rows, int d, double* y) {
   }
 }
 
-void softmax(double* s, int n) {
-  double top = s[0];
-  for (int i = 1; i < n; ++i) top = s[i] > top ? s[i] : top;
-  double sum = 0.0;
+// x[i] <- exp(x[i]) for x[i] <= 0 (the only case here: shifted scores and
+// -|logit|), branch-free so that it vectorises: x = k ln2 + r with |r| <= ln2/2,
+// exp(r) by its Taylor polynomial of degree 13 (error < 1e-16 relative), 2^k
+// built in the exponent bits. Arguments below -700 give 0.
+TMPC_CLONES void exp_nonpositive(double* __restrict__ x, int n) {
+  constexpr double kLog2e = 1.4426950408889634, kLn2Hi = 0.6931471803691238;
+  constexpr double kLn2Lo = 1.9082149292705877e-10, kShift = 6755399441055744.0;  // 1.5 * 2^52
+  constexpr int64_t kShiftBits = 0x4338000000000000;  // the bits of kShift
   for (int i = 0; i < n; ++i) {
-    s[i] = std::exp(s[i] - top);
-    sum += s[i];
+    const double v = x[i] < -700.0 ? -700.0 : x[i];
+    const double t = v * kLog2e + kShift;  // 1.5 * 2^52 + round(v log2 e): k in the low bits
+    const double kd = t - kShift;
+    const double r = (v - kd * kLn2Hi) - kd * kLn2Lo;
+    double p = 1.0 / 6227020800.0;  // 1/13!
+    p = p * r + 1.0 / 479001600.0;
+    p = p * r + 1.0 / 39916800.0;
+    p = p * r + 1.0 / 3628800.0;
+    p = p * r + 1.0 / 362880.0;
+    p = p * r + 1.0 / 40320.0;
+    p = p * r + 1.0 / 5040.0;
+    p = p * r + 1.0 / 720.0;
+    p = p * r + 1.0 / 120.0;
+    p = p * r + 1.0 / 24.0;
+    p = p * r + 1.0 / 6.0;
+    p = p * r + 0.5;
+    p = p * r + 1.0;
+    p = p * r + 1.0;
+    int64_t t_bits;
+    std::memcpy(&t_bits, &t, sizeof t_bits);
+    const int64_t bits = (t_bits - kShiftBits + 1023) << 52;  // 2^k
+    double scale;
+    std::memcpy(&scale, &bits, sizeof scale);
+    x[i] = v <= -700.0 ? 0.0 : p * scale;
   }
-  const double inv = 1.0 / sum;
-  for (int i = 0; i < n; ++i) s[i] *= inv;
 }
 
 // Attention of `nq` queries (row stride qs) over T keys/values (row stride kvs)
-// for head h of width dh; writes ctx[q, h*dh:(h+1)*dh] (row stride d).
-void attend(const double* Q, int nq, int qs, const double* K, const double* V, int T, int kvs,
-            int dh, double* scores, double* ctx, int d) {
+// for one head of width dh; writes ctx[q, 0:dh] (row stride d). `kt` holds dh * T
+// values (the keys, transposed so that the score loops run over T contiguously),
+// `scores` nq * T.
+TMPC_CLONES void attend(const double* __restrict__ Q, int nq, int qs,
+                        const double* __restrict__ K, const double* __restrict__ V, int T,
+                        int kvs, int dh, double* __restrict__ kt, double* __restrict__ scores,
+                        double* __restrict__ ctx, int d) {
+  for (int b = 0; b < T; ++b)
+    for (int j = 0; j < dh; ++j) kt[static_cast<size_t>(j) * T + b] = K[static_cast<size_t>(b) * kvs + j];
   for (int a = 0; a < nq; ++a) {
     const double* qa = Q + static_cast<size_t>(a) * qs;
-    for (int b = 0; b < T; ++b) {
-      const double* kb = K + static_cast<size_t>(b) * kvs;
-      double s = 0.0;
-      for (int j = 0; j < dh; ++j) s += qa[j] * kb[j];
-      scores[b] = s;
+    double* __restrict__ sa = scores + static_cast<size_t>(a) * T;
+    for (int b = 0; b < T; ++b) sa[b] = 0.0;
+    for (int j = 0; j < dh; ++j) {
+      const double q = qa[j];
+      const double* __restrict__ kj = kt + static_cast<size_t>(j) * T;
+      for (int b = 0; b < T; ++b) sa[b] += q * kj[b];
     }
-    softmax(scores, T);
-    double* ca = ctx + static_cast<size_t>(a) * d;
+    double top = sa[0];
+    for (int b = 1; b < T; ++b) top = sa[b] > top ? sa[b] : top;
+    for (int b = 0; b < T; ++b) sa[b] -= top;
+  }
+  exp_nonpositive(scores, nq * T);
+  for (int a = 0; a < nq; ++a) {
+    const double* __restrict__ sa = scores + static_cast<size_t>(a) * T;
+    double sum = 0.0;
+    for (int b = 0; b < T; ++b) sum += sa[b];
+    const double inv = 1.0 / sum;
+    double* __restrict__ ca = ctx + static_cast<size_t>(a) * d;
     for (int j = 0; j < dh; ++j) ca[j] = 0.0;
     for (int b = 0; b < T; ++b) {
-      const double* vb = V + static_cast<size_t>(b) * kvs;
-      const double p = scores[b];
+      const double* __restrict__ vb = V + static_cast<size_t>(b) * kvs;
+      const double p = sa[b] * inv;
       for (int j = 0; j < dh; ++j) ca[j] += p * vb[j];
     }
+  }
+}
+
+// out[i] <- 1 / (1 + exp(-out[i])), evaluated as e/(1+e) or 1/(1+e) with e = exp(-|x|).
+void sigmoid(double* out, double* work, int n) {
+  for (int i = 0; i < n; ++i) work[i] = -std::fabs(out[i]);
+  exp_nonpositive(work, n);
+  for (int i = 0; i < n; ++i) {
+    const double e = work[i];
+    out[i] = out[i] >= 0 ? 1.0 / (1.0 + e) : e / (1.0 + e);
   }
 }
 
@@ -157,7 +219,8 @@ class Forward {
     const size_t rows = head_ == kHeadRows ? (m > T ? m : T) : T;
     x_.resize(rows * d), xn_.resize(rows * d), ctx_.resize(rows * d);
     tmp_.resize(rows * d > m ? rows * d : m);
-    qkv_.resize(T * 3 * d), hid_.resize(rows * F), scores_.resize(T), padded_.resize(D_ + 1);
+    qkv_.resize(T * 3 * d), hid_.resize(rows * F), padded_.resize(D_ + 1);
+    scores_.resize(rows * T), kt_.resize(T * d);
   }
 
   int n_params() const { return D_; }
@@ -186,7 +249,7 @@ class Forward {
       affine(xn_.data(), T, d, layer.qkv_w.data(), layer.qkv_b.data(), 3 * d, qkv_.data());
       for (int h = 0; h < H_; ++h)
         attend(&qkv_[h * dh], T, 3 * d, &qkv_[d + h * dh], &qkv_[2 * d + h * dh], T, 3 * d, dh,
-               scores_.data(), &ctx_[h * dh], d);
+               kt_.data(), scores_.data(), &ctx_[h * dh], d);
       affine(ctx_.data(), T, d, layer.out_w.data(), layer.out_b.data(), d, tmp_.data());
       for (size_t i = 0; i < static_cast<size_t>(T) * d; ++i) x_[i] += tmp_[i];
       normalize(x_.data(), T, d, xn_.data());
@@ -205,8 +268,7 @@ class Forward {
       affine(padded_.data(), 1, D_, skip_w_.data(), skip_b_.data(), out_, tmp_.data());
       for (int i = 0; i < out_; ++i) out[i] += tmp_[i];
     }
-    if (output_ == kOutputSigmoid)
-      for (int i = 0; i < out_; ++i) out[i] = 1.0 / (1.0 + std::exp(-out[i]));
+    if (output_ == kOutputSigmoid) sigmoid(out, tmp_.data(), out_);
     return true;
   }
 
@@ -216,7 +278,7 @@ class Forward {
     affine(xn_.data(), T, d, rkv_w_.data(), rkv_b_.data(), 2 * d, qkv_.data());  // (T, 2d)
     for (int h = 0; h < H_; ++h)
       attend(&rq_[static_cast<size_t>(h) * m * dh], m, dh, &qkv_[h * dh], &qkv_[d + h * dh], T,
-             2 * d, dh, scores_.data(), &ctx_[h * dh], d);
+             2 * d, dh, kt_.data(), scores_.data(), &ctx_[h * dh], d);
     affine(ctx_.data(), m, d, rout_w_.data(), rout_b_.data(), d, tmp_.data());
     for (size_t i = 0; i < static_cast<size_t>(m) * d; ++i) tmp_[i] += rbase_[i];
     normalize(tmp_.data(), m, d, xn_.data());
@@ -236,7 +298,7 @@ class Forward {
   Vec embed_w_, embed_b_, head_w_, head_b_;
   Vec rq_, rkv_w_, rkv_b_, rbase_, rout_w_, rout_b_, rff1_w_, rff1_b_, rff2_w_, rff2_b_;
   std::vector<Layer> layers_;
-  Vec x_, xn_, ctx_, tmp_, qkv_, hid_, scores_, padded_;
+  Vec x_, xn_, ctx_, tmp_, qkv_, hid_, scores_, kt_, padded_;
 };
 
 using InArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
