@@ -52,7 +52,8 @@ def test_train_writes_checkpoints_and_accuracy_table(workspace: Path) -> None:
     with (workspace / "results" / "accuracy.csv").open() as handle:
         rows = list(csv.DictReader(handle))
     keys = {(r["robot"], r["model"], r["threshold_kind"]) for r in rows}
-    assert keys == {("upkie", m, k) for m in ("transformer", "all_inactive") for k in ("0.5", "coverage")}
+    models, kinds = ("transformer", "all_inactive"), ("0.5", "coverage")
+    assert keys == {("upkie", m, k) for m in models for k in kinds}
     for row in rows:
         assert 0.0 <= float(row["coverage"]) <= 1.0 and 0.0 <= float(row["reduction"]) <= 1.0
     robot, predictor = load_pipeline_parts(workspace / "models" / "upkie", "upkie")
