@@ -1,0 +1,244 @@
+"""Report section 1, continued: per-solver reasons, the fastest solver, where the time goes.
+
+The facts about each backend's warm start come from the adapters themselves
+(:class:`tmpc.solvers.SolverAdapter` flags ``uses_primal_start``,
+``uses_dual_start``, ``uses_working_set``; the reasons are in each adapter's
+docstring) and from the sweep (``warm_start_used`` of the ``full_warm`` rows).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from tmpc.figures import stem
+from tmpc.figures.inputs import ROBOTS, SOLVERS, ordered
+from tmpc.figures.timing import STAGES
+from tmpc.report.context import ReportContext, ms, pct, table, times
+
+__all__ = ["ALGORITHMS", "breakdown_section", "fastest_section", "solver_reasons"]
+
+#: Algorithm of each backend and its family (interior, active, lagrangian).
+ALGORITHMS: dict[str, tuple[str, str]] = {
+    "cvxopt": ("primal-dual interior point", "interior"),
+    "daqp": ("dual active set", "active"),
+    "ecos": ("conic interior point", "interior"),
+    "highs": ("active set (HiGHS's QP solver)", "active"),
+    "piqp": ("proximal interior point", "interior"),
+    "proxqp": ("proximal augmented Lagrangian", "lagrangian"),
+    "qpoases": ("online active set", "active"),
+}
+
+_FAMILY_REASON = {
+    "interior": (
+        "Every interior-point iteration factorises a system with a block for each inequality "
+        "row, and the number of iterations hardly depends on which rows end up active; removing "
+        "rows makes every iteration cheaper, so the gain follows the reduction. The method "
+        "cannot use a working set, and a primal start helps little because its iterates must "
+        "stay in the interior."
+    ),
+    "active": (
+        "An active-set method's work is the number of working-set changes, each a cheap "
+        "factorisation update; rows inactive at the optimum are only checked, never factorised. "
+        "Removing them therefore saves little per iteration; what saves changes is a good "
+        "initial working set, which tmpc passes (the rows predicted active with probability "
+        "≥ 0.5). When the full problem's optimum has few active rows, a cold start from an "
+        "empty working set is already cheap and the reduction has little to gain."
+    ),
+    "lagrangian": (
+        "An augmented-Lagrangian iteration costs a factorisation whose size grows with the rows "
+        "it treats as active and its iteration count with the distance of the start from the "
+        "optimum; removing rows and starting from a predicted primal point both help, in "
+        "proportions that depend on the problem."
+    ),
+}
+
+
+def _adapter_flags() -> dict[str, dict[str, bool]]:
+    """``uses_primal_start`` / ``uses_dual_start`` / ``uses_working_set`` per registered solver."""
+    from tmpc.solvers import available_solvers
+    from tmpc.solvers.base import registered
+
+    available_solvers()
+    return {
+        name: {
+            "primal": bool(cls.uses_primal_start),
+            "dual": bool(cls.uses_dual_start),
+            "working set": bool(cls.uses_working_set),
+        }
+        for name, cls in registered().items()
+    }
+
+
+def _warm_sentence(solver: str, flags: dict[str, bool] | None, sweep: pd.DataFrame | None) -> str:
+    if flags is None:
+        return "Its adapter is not installed here."
+    names = {"primal": "a primal start", "dual": "a dual start", "working set": "a working set"}
+    used = [names[name] for name, value in flags.items() if value]
+    text = (
+        f"Its adapter passes it {' and '.join(used)}"
+        if used
+        else "It takes no starting point at all (nothing is passed)"
+    )
+    if sweep is not None and "warm_start_used" in sweep.columns:
+        rows = sweep[(sweep["solver"] == solver) & (sweep["method"] == "full_warm")]
+        if len(rows):
+            share = rows["warm_start_used"].astype(str).str.lower().eq("true").mean()
+            text += (
+                f"; given the predicted z* alone on the full QP (`full_warm`), the backend used "
+                f"it in {pct(share)} of the solves"
+            )
+    return text + "."
+
+
+def _comparison(block: pd.DataFrame) -> str:
+    """How often our formula speedup beats the paper's for one solver."""
+    if "paper_speedup" not in block or "speedup_tmpc_paper" not in block:
+        return ""
+    pairs = block[["speedup_tmpc_paper", "paper_speedup"]].dropna()
+    wins = int((pairs["speedup_tmpc_paper"] >= pairs["paper_speedup"]).sum())
+    return f"Ours reaches the paper's speedup on {wins} of {len(pairs)} robots. "
+
+
+def solver_reasons(ctx: ReportContext) -> list[str]:
+    """Per solver: our speedups beside the paper's, the warm-start facts, the reason."""
+    speedups = ctx.csv("speedups.csv")
+    if speedups is None:
+        return []
+    sweep = ctx.csv("sweep.csv")
+    flags = _adapter_flags()
+    lines = [
+        "### Why the speedup differs per solver",
+        "",
+        "qpsolvers, the common Python interface to these solvers (used by qpbenchmark, which the "
+        "paper cites), drops warm starts for several backends — it warns, or says nothing "
+        "without `verbose`. tmpc calls every backend directly through its own adapter, whose "
+        "docstring (`tmpc/solvers/<name>_.py`) records what the backend really consumes.",
+        "",
+    ]
+    for solver in ordered(speedups["solver"], SOLVERS):
+        algorithm, family = ALGORITHMS.get(solver, ("unknown algorithm", ""))
+        block = speedups[speedups["solver"] == solver]
+        cells = []
+        for robot in ordered(block["robot"], ROBOTS):
+            row = block[block["robot"] == robot].iloc[0]
+            cells.append(
+                f"{robot} {times(row.get('speedup_tmpc_paper'))} (paper "
+                f"{times(row.get('paper_speedup'))}, end to end {times(row.get('speedup_tmpc'))})"
+            )
+        lines += [
+            f"- **{solver}** ({algorithm}): paper's formula " + "; ".join(cells) + ". "
+            + _comparison(block) + _warm_sentence(solver, flags.get(solver), sweep) + " "
+            + _FAMILY_REASON.get(family, ""),
+        ]  # fmt: skip
+    return [*lines, ""]
+
+
+def _best(block: pd.DataFrame, column: str) -> tuple[str, float]:
+    if column not in block or block[column].isna().all():
+        return "–", float("nan")
+    row = block.loc[block[column].idxmin()]
+    return str(row["solver"]), float(row[column])
+
+
+def fastest_section(ctx: ReportContext) -> list[str]:
+    """Why not just use the fastest solver: best tmpc end to end vs the fastest plain full."""
+    speedups = ctx.csv("speedups.csv")
+    lines = ["### Why not just use the fastest solver?", ""]
+    if speedups is None:
+        return lines + ctx.missing("speedups.csv", "tmpc bench sweep")
+    rows = []
+    for robot in ordered(speedups["robot"], ROBOTS):
+        block = speedups[speedups["robot"] == robot]
+        full_solver, full = _best(block, "mean_full")
+        tmpc_solver, tmpc = _best(block, "mean_tmpc")
+        oracle_solver, oracle = _best(block, "mean_oracle")
+        kkt_solver, kkt = _best(block, "mean_kkt")
+        rows.append(
+            [robot, f"{full_solver} {ms(full)}", f"{tmpc_solver} {ms(tmpc)}", times(full / tmpc),
+             f"{oracle_solver} {ms(oracle)}", times(full / oracle), f"{kkt_solver} {ms(kkt)}",
+             times(full / kkt)]
+        )  # fmt: skip
+    return [
+        *lines,
+        "A practitioner would first switch to the fastest solver. Per robot, the fastest plain "
+        "full solve (end to end: build + solve) against TransformerMPC end to end with its best "
+        "backend (times in ms):",
+        "",
+        *table(
+            ["robot", "fastest full", "best tmpc", "×", "best oracle", "×", "best kkt", "×"],
+            rows,
+            "lll",
+        ),
+    ]
+
+
+def _path_shares(block: pd.DataFrame) -> str:
+    shares = block["path"].value_counts(normalize=True)
+    return ", ".join(f"{path} {pct(share)}" for path, share in shares.items())
+
+
+def breakdown_section(ctx: ReportContext) -> list[str]:
+    """Mean stage times of TransformerMPC per robot × solver, and how answers were obtained."""
+    sweep = ctx.csv("sweep.csv")
+    lines = ["### Where TransformerMPC's time goes", ""]
+    if sweep is None:
+        return lines + ctx.missing("sweep.csv", "tmpc bench sweep")
+    tmpc = sweep[sweep["method"] == "tmpc"]
+    stages = [s for s in STAGES if s in tmpc.columns]
+    rows: list[list[Any]] = []
+    for (robot, solver), block in tmpc.groupby(["robot", "solver"], sort=False):
+        means = block[stages].mean()
+        rows.append([robot, solver, *(ms(means[s]) for s in stages), _path_shares(block)])
+    order = {r: i for i, r in enumerate(ROBOTS)}
+    rows.sort(key=lambda r: (order.get(r[0], 99), SOLVERS.index(r[1]) if r[1] in SOLVERS else 99))
+    return [
+        *lines,
+        *ctx.figure(stem("breakdown"), "time per stage of TransformerMPC"),
+        "Mean ms per QP of each stage (`sweep.csv`, method `tmpc`), and how the answers were "
+        "obtained (reduced: first reduced QP accepted; repaired: after adding violated rows; "
+        "full: fallback):",
+        "",
+        *table(["robot", "solver", *(STAGES[s] for s in stages), "answers"], rows, "ll"),
+    ]
+
+
+def inference_section(ctx: ReportContext) -> list[str]:
+    """The predictor's latency (``inference.csv``) and what the sweep measured in the loop."""
+    lines = ["### Inference latency", ""]
+    sweep = ctx.csv("sweep.csv")
+    if sweep is not None and "t_inference" in sweep.columns:
+        tmpc = sweep[sweep["method"] == "tmpc"]
+        per_robot = tmpc.groupby("robot")["t_inference"].agg(["mean", "median"])
+        medians = [
+            f"{robot} {ms(per_robot.loc[robot, 'median'])} ms "
+            f"(mean {ms(per_robot.loc[robot, 'mean'])})"
+            for robot in ordered(per_robot.index, ROBOTS)
+        ]
+        lines += ["Median inference per QP inside the sweep: " + "; ".join(medians) + ".", ""]
+    frame = ctx.csv("inference.csv")
+    if frame is None:
+        return lines + ctx.missing("inference.csv", "tmpc bench inference")
+    shown = frame.head(60)
+    cells = [[_cell(value, column) for column, value in row.items()] for _, row in shown.iterrows()]
+    return [
+        *lines,
+        "`tmpc bench inference` (deployed predictors; columns as written by the benchmark, "
+        "seconds shown in ms where the column name ends in `_s`):",
+        "",
+        *table([_header(c) for c in shown.columns], cells, "l" * 4),
+    ]
+
+
+def _header(column: str) -> str:
+    return column[:-2] + " [ms]" if column.endswith("_s") else column
+
+
+def _cell(value: Any, column: str) -> str:
+    if column.endswith("_s") and isinstance(value, int | float | np.floating):
+        return ms(value)
+    if isinstance(value, float | np.floating):
+        return f"{float(value):.4g}"
+    return str(value)
