@@ -190,6 +190,38 @@ def nmpc_frame() -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(COLUMNS))
 
 
+def inference_frame() -> pd.DataFrame:
+    """``inference.csv``: the transformer per robot, 20 µs at batch 1."""
+    from tmpc.bench.inference import COLUMNS
+
+    rows = [
+        dict.fromkeys(COLUMNS, 1)
+        | {"robot": r, "model": "transformer", "backend": "compiled", "scope": "pipeline",
+           "warm_start": True, "batch1_median_us": 20.0, "batch_per_instance_us": 2.0}
+        for r in ROBOTS
+    ]  # fmt: skip
+    return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
+def solvers_frame() -> pd.DataFrame:
+    """``solvers.csv``: three problems, two repeats; ECOS fails on P0 (a known exception)."""
+    from tmpc.bench.solvers import COLUMNS
+
+    rows = []
+    for solver in SOLVERS:
+        for i in range(3):
+            for repeat in range(2):
+                ok = i != 0 or solver != "ecos"
+                rows.append(
+                    dict.fromkeys(COLUMNS, 0.0)
+                    | {"problem": f"P{i}", "family": "P", "solver": solver, "repeat": repeat,
+                       "status": "optimal" if ok else "uncertified", "certified": ok,
+                       "expected_failure": not ok, "solve_time": 1e-4, "setup_time": 1e-5,
+                       "iterations": 5, "raw_status": ""}
+                )  # fmt: skip
+    return pd.DataFrame(rows, columns=list(COLUMNS))
+
+
 def card(robot: str) -> dict:
     """The parts of a dataset card the report reads."""
     return {
@@ -220,26 +252,8 @@ def write_results(folder: Path, data: Path | None = None) -> Path:
     closed_loop_frame().to_csv(folder / "closed_loop.csv", index=False)
     write_accuracy_csv(accuracy_rows(), folder / "accuracy.csv")
     nmpc_frame().to_csv(folder / "nmpc.csv", index=False)
-    pd.DataFrame(
-        [
-            {
-                "robot": r,
-                "model": "transformer",
-                "backend": "compiled",
-                "batch": 1,
-                "threads": 1,
-                "median_s": 2e-5,
-            }
-            for r in ROBOTS
-        ]
-    ).to_csv(folder / "inference.csv", index=False)
-    pd.DataFrame(
-        [
-            {"problem": f"P{i}", "solver": s, "certified": i != 0 or s != "ecos", "time": 1e-4}
-            for s in SOLVERS
-            for i in range(3)
-        ]
-    ).to_csv(folder / "solvers.csv", index=False)
+    inference_frame().to_csv(folder / "inference.csv", index=False)
+    solvers_frame().to_csv(folder / "solvers.csv", index=False)
     for run in ("sweep_run", "closed_loop_run", "nmpc_run"):
         write_run_info(folder / run, {"fixture": True})
     (folder / "reproduce_time.json").write_text(json.dumps({"seconds": 1234.5, "mode": "full"}))

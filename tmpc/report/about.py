@@ -23,7 +23,7 @@ from tmpc.report.context import ReportContext, number, pct, table, times
 __all__ = ["limitations_section", "provenance_section", "robots_section", "summary_section"]
 
 #: run.json folders of the results, in the order they are listed.
-RUN_FOLDERS = ("sweep_run", "closed_loop_run", "nmpc_run", "inference_run", "solvers_run")
+RUN_FOLDERS = ("sweep_run", "closed_loop_run", "nmpc_run", "solvers_run")
 
 
 def _span(values: pd.Series) -> str:
@@ -128,6 +128,9 @@ def robots_section(ctx: ReportContext) -> list[str]:
 
 def _runs(ctx: ReportContext) -> list[tuple[str, dict[str, Any]]]:
     runs = [(f"results/{f}", info) for f in RUN_FOLDERS if (info := ctx.inputs.run_info(f))]
+    inference = ctx.inputs.json("inference.run.json")
+    if inference is not None:
+        runs.append(("results/inference.run.json", inference))
     for robot, card in ctx.cards.items():
         if isinstance(card.get("provenance"), dict):
             runs.append((f"dataset {robot}", card["provenance"]))

@@ -82,25 +82,32 @@ def _closed_loop_lines(ctx: ReportContext, frame: pd.DataFrame) -> list[str]:
 
 
 def _conformance_lines(frame: pd.DataFrame) -> list[str]:
-    flag = next((c for c in ("certified", "success", "optimal") if c in frame.columns), None)
-    timing = next((c for c in ("time", "solve_time", "seconds", "median_s") if c in frame), None)
-    if flag is None:
-        return [f"`solvers.csv` has the columns {', '.join(frame.columns)}.", ""]
-    rows = []
-    for solver in ordered(frame["solver"], SOLVERS):
-        block = frame[frame["solver"] == solver]
-        ok = block[flag].astype(str).str.lower().eq("true")
-        cells = [solver, f"{int(ok.sum())} / {len(block)}"]
-        if timing is not None:
-            cells.append(ms(block.loc[ok, timing].median()))
-        rows.append(cells)
-    headers = ["solver", f"{flag}", *(["median ms"] if timing else [])]
+    from tmpc.bench.solvers import COLUMNS, summarise
+
+    missing = [c for c in COLUMNS if c not in frame.columns]
+    if missing:
+        return [f"`solvers.csv` lacks the columns {', '.join(missing)}: regenerate it.", ""]
+    summary = summarise(frame).set_index("solver")
+    rows = [
+        [solver, summary.loc[solver, "problems_certified"],
+         pct(summary.loc[solver, "success_rate"]), number(summary.loc[solver, "median_solve_ms"]),
+         number(summary.loc[solver, "median_iterations"]),
+         int(summary.loc[solver, "known_exceptions"])]
+        for solver in ordered(summary.index, SOLVERS)
+    ]  # fmt: skip
     return [
-        "**Solver conformance.** Every backend on qpbenchmark's MPC problems (`solvers.csv`), "
-        "each answer certified by tmpc's own KKT check:",
+        f"**Solver conformance.** Every backend on qpbenchmark's "
+        f"{frame['problem'].nunique()} MPC problems (`solvers.csv`), each answer certified by "
+        "tmpc's own KKT check (known exceptions: pairs listed in the tolerance table with "
+        "their reason):",
         "",
-        *table(headers, rows, "l"),
-    ]
+        *table(
+            ["solver", "problems certified", "solves certified", "median solve ms",
+             "median iterations", "known exceptions"],
+            rows,
+            "l",
+        ),
+    ]  # fmt: skip
 
 
 def no_loss_section(ctx: ReportContext) -> list[str]:

@@ -221,24 +221,37 @@ def inference_section(ctx: ReportContext) -> list[str]:
     frame = ctx.csv("inference.csv")
     if frame is None:
         return lines + ctx.missing("inference.csv", "tmpc bench inference")
-    shown = frame.head(60)
-    cells = [[_cell(value, column) for column, value in row.items()] for _, row in shown.iterrows()]
+    return lines + _inference_table(frame)
+
+
+#: Columns of ``inference.csv`` shown (those of :data:`tmpc.bench.inference.COLUMNS`).
+INFERENCE_COLUMNS = (
+    "robot",
+    "model",
+    "backend",
+    "scope",
+    "batch1_median_us",
+    "batch1_p90_us",
+    "batch_size",
+    "batch_per_instance_us",
+)
+
+
+def _inference_table(frame: pd.DataFrame) -> list[str]:
+    shown = [c for c in INFERENCE_COLUMNS if c in frame.columns] or list(frame.columns)
+    order = {r: i for i, r in enumerate(ROBOTS)}
+    frame = frame.assign(_order=frame["robot"].map(order)).sort_values("_order", kind="stable")
+    rows = [[_cell(row[c]) for c in shown] for _, row in frame.head(80).iterrows()]
+    headers = [c.replace("_us", " [µs]") for c in shown]
     return [
-        *lines,
-        "`tmpc bench inference` (deployed predictors; columns as written by the benchmark, "
-        "seconds shown in ms where the column name ends in `_s`):",
+        "`tmpc bench inference`: the whole `predictor.predict(θ)` call the pipeline makes per "
+        "MPC step, one thread (`inference.csv`):",
         "",
-        *table([_header(c) for c in shown.columns], cells, "l" * 4),
+        *table(headers, rows, "l" * 4),
     ]
 
 
-def _header(column: str) -> str:
-    return column[:-2] + " [ms]" if column.endswith("_s") else column
-
-
-def _cell(value: Any, column: str) -> str:
-    if column.endswith("_s") and isinstance(value, int | float | np.floating):
-        return ms(value)
+def _cell(value: Any) -> str:
     if isinstance(value, float | np.floating):
         return f"{float(value):.4g}"
     return str(value)
