@@ -186,6 +186,35 @@ def test_warm_start_flag_is_truthful(solver, named_qps) -> None:
     np.testing.assert_allclose(solution.x, named_qp.x, atol=1e-5)
 
 
+@pytest.mark.parametrize(
+    ("solver", "settings"),
+    [
+        ("piqp", {"backend": "sparse"}),
+        ("proxqp", {"backend": "sparse"}),
+        ("highs", {"form": "one_sided"}),
+        ("piqp", {"form": "one_sided"}),
+        ("proxqp", {"form": "one_sided"}),
+        ("osqp", {"form": "one_sided"}),
+    ],
+)
+def test_alternative_forms_and_backends(solver, settings, named_qp) -> None:
+    _require(solver)
+    solution = solve(named_qp.qp, solver, settings=settings)
+    atol = WEAK_ROW_ATOL if named_qp.name == "degenerate" else 1e-5
+    np.testing.assert_allclose(solution.x, named_qp.x, atol=atol)
+    np.testing.assert_allclose(solution.y, named_qp.y, atol=atol)
+
+
+@pytest.mark.parametrize("solver", ["cvxopt", "proxqp", "osqp", "qpoases"])
+def test_primal_dual_warm_start_is_consumed(solver, named_qps) -> None:
+    _require(solver)
+    item = named_qps["equality"]
+    for settings in ({}, {"backend": "sparse"}) if solver == "proxqp" else ({},):
+        warm = solve(item.qp, solver, WarmStart(x=item.x, y=item.y), settings=settings)
+        assert warm.warm_start_used
+        np.testing.assert_allclose(warm.x, item.x, atol=1e-6)
+
+
 def test_daqp_true_working_set_saves_iterations(named_qp) -> None:
     """With the optimal active set as initial working set DAQP iterates less (counted)."""
     active = named_qp.active

@@ -3,8 +3,13 @@ r"""PIQP (proximal interior point), called directly through ``piqp.DenseSolver``
 PIQP solves ``min ½xᵀPx + cᵀx`` s.t. ``A x = b``, ``h_l <= G x <= h_u``,
 ``x_l <= x <= x_u`` natively, so tmpc's rows go in the two-sided form
 (:func:`tmpc.solvers.twosided.to_two_sided`); ``form="one_sided"`` passes
-``G z <= h`` with ``h_l = -inf`` instead (for comparisons). The dense solver
-is used: tmpc's MPC QPs are condensed and small.
+``G z <= h`` with ``h_l = -inf`` instead (for comparisons). Measured over
+qpbenchmark's MPC problems (setup + solve, one thread), the two-sided form is
+faster: WHLIPBAL 0.16 against 0.33 ms, QUADCMPC 50 against 59 ms (dense
+backend), LIPMWALK about equal. The ``backend`` setting (``"auto"``,
+``"dense"``, ``"sparse"``) picks ``DenseSolver`` or ``SparseSolver``; ``auto``
+follows :func:`tmpc.solvers.support.use_sparse` (sparse for large, sparse
+QPs: 14x faster on QUADCMPC).
 
 Duals: PIQP's stationarity is
 ``Px + c + Aᵀy + Gᵀ(z_u - z_l) + (z_bu - z_bl) = 0`` with every ``z >= 0``,
@@ -22,6 +27,7 @@ import time
 from typing import Any, ClassVar
 
 import numpy as np
+import scipy.sparse as sp
 
 from tmpc.qp import QP
 from tmpc.solvers.base import (
@@ -35,7 +41,14 @@ from tmpc.solvers.base import (
     WarmStart,
     register,
 )
-from tmpc.solvers.support import crossed_solution, diagnosed, one_sided_form, pop_form
+from tmpc.solvers.support import (
+    crossed_solution,
+    diagnosed,
+    one_sided_form,
+    pop_form,
+    upper_csc,
+    use_sparse,
+)
 from tmpc.solvers.twosided import to_two_sided
 
 
@@ -50,7 +63,7 @@ def _status_map(piqp: Any) -> dict[Any, str]:
 
 @register
 class PiqpAdapter(SolverAdapter):
-    """PIQP's dense solver on the two-sided form, silent."""
+    """PIQP's dense or sparse solver on the two-sided form, silent."""
 
     name = "piqp"
     module = "piqp"
@@ -59,6 +72,7 @@ class PiqpAdapter(SolverAdapter):
     # certify at the default profile; spelled out to be explicit.
     default_settings: ClassVar[dict[str, Any]] = {
         "form": "two_sided",
+        "backend": "auto",
         "eps_abs": 1e-8,
         "eps_rel": 1e-9,
         "max_iter": 250,
@@ -72,27 +86,30 @@ class PiqpAdapter(SolverAdapter):
         import piqp
 
         layout, options = pop_form(settings, "two_sided")
+        sparse = use_sparse(qp, options.pop("backend", "auto"))
         start = time.perf_counter()
         form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
         crossed = crossed_solution(self.name, form, time.perf_counter() - start)
         if crossed is not None:
             return crossed
-        solver = piqp.DenseSolver()
+        solver = piqp.SparseSolver() if sparse else piqp.DenseSolver()
         solver.settings.verbose = False
         solver.settings.compute_timings = False
         for key, value in options.items():
             setattr(solver.settings, key, value)
+        matrix = sp.csc_matrix if sparse else np.asfortranarray
         bounds: dict[str, Any] = {}
         if form.n_bounds:
             bounds = {"x_l": form.lb, "x_u": form.ub}
         general: dict[str, Any] = {}
         if form.n_general:
-            general = {"G": np.asfortranarray(form.C), "h_l": form.l, "h_u": form.u}
+            general = {"G": matrix(form.C), "h_l": form.l, "h_u": form.u}
         equality: dict[str, Any] = {}
         if qp.A is not None:
-            equality = {"A": np.asfortranarray(qp.A), "b": qp.b}
+            equality = {"A": matrix(qp.A), "b": qp.b}
+        hessian = upper_csc(qp.P) if sparse else np.asfortranarray(qp.P)
         try:
-            solver.setup(np.asfortranarray(qp.P), qp.q, **equality, **general, **bounds)
+            solver.setup(hessian, qp.q, **equality, **general, **bounds)
         except (ValueError, RuntimeError) as error:
             return self._failed(error, time.perf_counter() - start, 0.0)
         setup_time = time.perf_counter() - start

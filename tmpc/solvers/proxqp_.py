@@ -5,7 +5,12 @@ ProxQP's dense backend solves ``min ½xᵀHx + gᵀx`` s.t. ``A x = b``,
 ``l_box <= x <= u_box`` — the two-sided form of
 :func:`tmpc.solvers.twosided.to_two_sided`, which the adapter passes
 (``form="one_sided"`` passes ``G z <= h`` with ``l = -inf`` instead, for
-comparisons).
+comparisons; measured setup + solve on one thread, two-sided is faster:
+WHLIPBAL 0.30 against 0.46 ms, QUADCMPC 43 against 108 ms, LIPMWALK 0.18
+against 0.19 ms). The ``backend`` setting (``"auto"``, ``"dense"``,
+``"sparse"``) picks ``proxqp.dense`` or ``proxqp.sparse`` (which has no box
+constraints: bounds become rows); ``auto`` follows
+:func:`tmpc.solvers.support.use_sparse` (12x faster on QUADCMPC3).
 
 Duals: stationarity reads ``Hx + g + Aᵀy + Cᵀz + z_box = 0``; ``z`` holds the
 ``n_in`` general multipliers and then the ``n`` box ones, positive when the
@@ -49,10 +54,12 @@ from tmpc.solvers.base import (
 from tmpc.solvers.support import (
     bounds_as_rows,
     crossed_solution,
+    csc,
     diagnosed,
     one_sided_form,
     pop_form,
     signed_multipliers,
+    use_sparse,
 )
 from tmpc.solvers.twosided import TwoSidedForm, to_two_sided
 
@@ -74,6 +81,29 @@ def _dual_start(form: TwoSidedForm, warm_start: WarmStart | None) -> NDArray[np.
     return signed_multipliers(form, warm_start.y)
 
 
+def _build(proxqp: Any, qp: QP, form: TwoSidedForm, sparse: bool, options: dict[str, Any]) -> Any:
+    """A ProxQP dense (with boxes) or sparse ``QP``, initialised with ``qp`` in ``form``."""
+    general = (form.C, form.l, form.u) if form.n_general else (None, None, None)
+    if sparse:
+        solver = proxqp.sparse.QP(qp.n, qp.p, form.n_general)
+        C = None if general[0] is None else csc(form.C)
+        A = None if qp.A is None else csc(qp.A)
+        _configure(solver, options)
+        solver.init(csc(qp.P), qp.q, A, qp.b, C, general[1], general[2])
+        return solver
+    solver = proxqp.dense.QP(qp.n, qp.p, form.n_general, bool(form.n_bounds))
+    _configure(solver, options)
+    box = (form.lb, form.ub) if form.n_bounds else ()
+    solver.init(qp.P, qp.q, qp.A, qp.b, *general, *box)
+    return solver
+
+
+def _configure(solver: Any, options: dict[str, Any]) -> None:
+    solver.settings.verbose = False
+    for key, value in options.items():
+        setattr(solver.settings, key, value)
+
+
 @register
 class ProxqpAdapter(SolverAdapter):
     """ProxQP's dense backend with box constraints, silent."""
@@ -87,6 +117,7 @@ class ProxqpAdapter(SolverAdapter):
     # with the duality-gap check certifies every conformance problem.
     default_settings: ClassVar[dict[str, Any]] = {
         "form": "two_sided",
+        "backend": "auto",
         "eps_abs": 1e-9,
         "eps_rel": 0.0,
         "check_duality_gap": True,
@@ -104,21 +135,16 @@ class ProxqpAdapter(SolverAdapter):
         from proxsuite import proxqp
 
         layout, options = pop_form(settings, "two_sided")
+        sparse = use_sparse(qp, options.pop("backend", "auto"))
         start = time.perf_counter()
         form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
         crossed = crossed_solution(self.name, form, time.perf_counter() - start)
         if crossed is not None:
             return crossed
-        if warm_start is not None and warm_start.y is not None:
-            form = bounds_as_rows(form, qp.n)
-        solver = proxqp.dense.QP(qp.n, qp.p, form.n_general, bool(form.n_bounds))
-        solver.settings.verbose = False
-        for key, value in options.items():
-            setattr(solver.settings, key, value)
-        box = (form.lb, form.ub) if form.n_bounds else ()
-        general = (form.C, form.l, form.u) if form.n_general else (None, None, None)
+        if sparse or (warm_start is not None and warm_start.y is not None):
+            form = bounds_as_rows(form, qp.n)  # the sparse backend has no boxes
         try:
-            solver.init(qp.P, qp.q, qp.A, qp.b, *general, *box)
+            solver = _build(proxqp, qp, form, sparse, options)
         except (ValueError, RuntimeError, TypeError) as error:
             return self._failed(error, time.perf_counter() - start)
         x_start = None if warm_start is None else warm_start.x

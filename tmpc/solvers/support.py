@@ -45,6 +45,7 @@ from tmpc.solvers.base import (
 from tmpc.solvers.twosided import TwoSidedForm
 
 __all__ = [
+    "BACKENDS",
     "FORMS",
     "bounds_as_rows",
     "crossed_limits",
@@ -58,6 +59,7 @@ __all__ = [
     "signed_multipliers",
     "silenced",
     "upper_csc",
+    "use_sparse",
 ]
 
 #: Values of the tmpc-level ``"form"`` setting.
@@ -181,6 +183,37 @@ def pop_form(settings: dict[str, Any], default: str) -> tuple[str, dict[str, Any
             "'two_sided' passes bounds and two-sided rows natively, 'one_sided' passes G z <= h"
         )
     return form, rest
+
+
+#: Values of the tmpc-level ``"backend"`` setting (PIQP, ProxQP).
+BACKENDS = ("auto", "dense", "sparse")
+#: ``"auto"`` picks the sparse backend from this many variables on ...
+SPARSE_MIN_VARIABLES = 100
+#: ... when at most this fraction of ``[P; G; A]`` is non-zero.
+SPARSE_MAX_DENSITY = 0.1
+
+
+def use_sparse(qp: QP, backend: str) -> bool:
+    """Whether a backend with dense and sparse variants should take the sparse one.
+
+    ``"auto"``: sparse for ``n >= 100`` variables with ``[P; G; A]`` at most 10 %
+    non-zero. Measured with PIQP 0.7 / ProxQP 0.8 on one thread: on QUADCMPC3
+    (n = 384, 0.8 % non-zero) sparse takes 3.4 / 3.6 ms against 47 / 43 ms
+    dense; on the condensed WHLIPBAL0 (n = 50, dense P) 0.50 / 0.68 ms against
+    0.21 / 0.30 ms.
+    """
+    if backend not in BACKENDS:
+        raise ConfigError(f"setting backend={backend!r} is not one of {', '.join(BACKENDS)}")
+    if backend != "auto":
+        return backend == "sparse"
+    if qp.n < SPARSE_MIN_VARIABLES:
+        return False
+    nonzero = np.count_nonzero(qp.P) + np.count_nonzero(qp.G)
+    rows = qp.n + qp.m
+    if qp.A is not None:
+        nonzero += np.count_nonzero(qp.A)
+        rows += qp.p
+    return bool(nonzero <= SPARSE_MAX_DENSITY * rows * qp.n)
 
 
 def crossed_limits(form: TwoSidedForm) -> str | None:
