@@ -239,6 +239,25 @@ def test_daqp_true_working_set_on_mpc(problem) -> None:
     assert warm.warm_start_used and warm.iterations < cold.iterations
 
 
+def test_highs_hot_start_saves_iterations() -> None:
+    """HiGHS consumes (x, working set) as a hot start when the model has rows (counted)."""
+    _require("highs")
+    rng = np.random.default_rng(0)
+    n = 30
+    M = rng.standard_normal((n, n))
+    C = rng.standard_normal((10, n))
+    G = np.vstack([C, -C, np.eye(n), -np.eye(n)])
+    h = np.concatenate([np.ones(20), np.full(2 * n, 0.5)])
+    qp = QP(M @ M.T + np.eye(n), 20 * rng.standard_normal(n), G, h,
+            rng.standard_normal((3, n)), np.zeros(3))  # fmt: skip
+    reference = solve(qp, "daqp")
+    assert reference.certificate is not None
+    cold = solve(qp, "highs")
+    warm = solve(qp, "highs", WarmStart(x=reference.x, active=reference.certificate.active))
+    assert warm.warm_start_used and warm.iterations < cold.iterations
+    np.testing.assert_allclose(warm.x, reference.x, atol=1e-7)
+
+
 def test_warm_start_is_validated() -> None:
     qp = QP(np.eye(2), np.zeros(2), np.eye(2), np.ones(2))
     with pytest.raises(ValueError, match=r"warm_start.x has shape \(3,\)"):
