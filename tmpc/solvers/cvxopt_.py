@@ -2,8 +2,10 @@ r"""CVXOPT (primal-dual interior point, ``solvers.qp`` → ``coneqp``), called d
 
 CVXOPT solves :math:`\min \tfrac12 x^\top P x + q^\top x` s.t. ``G x + s = h``,
 ``s >= 0``, ``A x = b`` — tmpc's form as it is, so no conversion beyond dense
-``cvxopt.matrix`` copies. Its duals ``z`` (of ``G``) and ``y`` (of ``A``)
-satisfy ``P x + q + Gᵀz + Aᵀy = 0`` with ``z >= 0``: they are tmpc's ``y`` and
+``cvxopt.matrix`` copies (sparse ``spmatrix`` data is not faster here: measured
+on one thread, QUADCMPC3 83 against 55 ms, WHLIPBAL0 1.7 against 0.9 ms).
+Its duals ``z`` (of ``G``) and ``y`` (of ``A``) satisfy
+``P x + q + Gᵀz + Aᵀy = 0`` with ``z >= 0``: they are tmpc's ``y`` and
 ``y_eq`` unchanged.
 
 Warm start (checked with cvxopt 1.3.3, ``coneprog.coneqp``): ``initvals``

@@ -5,7 +5,9 @@ the Hessian's lower triangle in CSC. tmpc's one-sided rows go in the
 two-sided form (:func:`tmpc.solvers.twosided.to_two_sided`: single-variable
 rows become column bounds, ``±g`` pairs one ranged row), equalities are rows
 with ``L = U = b``. Setting ``form="one_sided"`` passes ``G z <= h`` as it is
-instead (for comparisons).
+instead (for comparisons): measured setup + solve on one thread over
+qpbenchmark's MPC problems, the two-sided form is faster (median WHLIPBAL
+0.60 against 1.99 ms, LIPMWALK 0.91 against 1.07 ms).
 
 Duals: HiGHS's row and column duals are ``≤ 0`` when an upper limit binds
 (``c + Qx - Aᵀρ - κ = 0``), so the signed multipliers in the DAQP convention

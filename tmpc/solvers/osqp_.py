@@ -4,7 +4,10 @@ OSQP solves ``min ½xᵀPx + qᵀx`` s.t. ``l <= A x <= u`` with ``P``'s upper
 triangle in CSC. tmpc passes the two-sided form
 (:func:`tmpc.solvers.twosided.to_two_sided`, simple bounds as identity rows
 since OSQP has no separate bounds) followed by the equality rows with
-``l = u = b``; ``form="one_sided"`` passes ``G z <= h`` with ``l = -inf``.
+``l = u = b``; ``form="one_sided"`` passes ``G z <= h`` with ``l = -inf``
+(measured setup + solve on one thread: about as fast on LIPMWALK and WHLIPBAL,
+13.8 against 10.2 ms on QUADCMPC, and it wrongly reports LIPMWALK4 primal
+infeasible).
 
 Duals: ``Px + q + Aᵀy = 0`` with ``y_i > 0`` when the upper limit binds — the
 signed convention of the two-sided form; the equality rows' ``y`` is
