@@ -227,7 +227,7 @@ def _verdict(
     inactive: NDArray[np.int64],
     tol: Tolerances,
 ) -> tuple[str, NDArray[np.int64], NDArray[np.int64], str]:
-    """Wrong-sign duals and violated inactive rows, with certify's scaled bounds."""
+    """Wrong-sign duals and violated inactive rows; bounds scaled like certify's (on |y|, |h|)."""
     dual_bound = tol.dual + tol.relative * float(np.max(np.abs(y_active), initial=0.0))
     primal_bound = tol.primal + tol.relative * max(
         float(np.max(np.abs(h_inactive), initial=0.0)), 1.0
