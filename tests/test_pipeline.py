@@ -154,3 +154,37 @@ def test_bad_inputs_are_rejected() -> None:
         TransformerMPC(other.qp, KeepAllPredictor(robot.qp.n_params, robot.qp.m))
     with pytest.raises(ConfigError):
         PipelineConfig(max_repair_rounds=-1)
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+def test_analytic_path_accepts_the_true_set_and_rejects_a_wrong_one(robot_name: str) -> None:
+    robot, thetas, solutions = reference(robot_name)
+    rng = np.random.default_rng(1)
+    config = PipelineConfig(analytic=True)
+    for case in ("exact", "missing", "extra", "empty"):
+        table = {
+            np.ascontiguousarray(theta).tobytes(): wrong_predictions(s.certificate.active, rng)[
+                case
+            ]
+            for theta, s in zip(thetas, solutions, strict=True)
+        }
+        predictor = FixedPredictor(table, robot.qp.n_params, robot.qp.m)
+        pipeline = TransformerMPC(robot.qp, predictor, config=config)
+        for theta, expected in zip(thetas, solutions, strict=True):
+            result = pipeline.solve(theta)
+            assert_same_optimum(result, expected, "daqp")
+            # the analytic answer is accepted exactly when the guessed set is right
+            assert (result.path == "analytic") == (case == "exact")
+
+
+def test_analytic_cache_reuses_solution_maps() -> None:
+    robot, thetas, solutions = reference("atlas")
+    active = np.array([s.certificate.active for s in solutions])
+    pipeline = TransformerMPC(
+        robot.qp, OraclePredictor(thetas, active), config=PipelineConfig(analytic=True)
+    )
+    assert pipeline.warm_analytic(active) == len({a.tobytes() for a in active})
+    for theta in thetas:
+        assert pipeline.solve(theta).path == "analytic"
+    assert pipeline._analytic is not None
+    assert pipeline._analytic.misses == 0

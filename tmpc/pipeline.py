@@ -292,7 +292,7 @@ class TransformerMPC:
         timing.build = time.perf_counter() - start
 
         if self._analytic is not None:
-            result = self._try_analytic(qp, probabilities, predicted, timing)
+            result = self._try_analytic(theta, qp, probabilities, predicted, timing)
             if result is not None:
                 return result
         return self._solve_reduced(qp, probabilities, predicted, warm_x, timing)
@@ -486,13 +486,25 @@ class TransformerMPC:
         timing.polish += time.perf_counter() - start
         return polished if polished is not None else (x, y, y_eq, certificate)
 
+    def warm_analytic(self, active_sets: Any) -> int:
+        """Precompute the analytic path's solution maps for ``active_sets`` (see
+        :meth:`tmpc.analytic.AnalyticSolver.warm`); returns how many were built."""
+        if self._analytic is None:
+            raise ConfigError("warm_analytic needs a pipeline built with analytic=True")
+        return self._analytic.warm(active_sets)
+
     def _try_analytic(
-        self, qp: QP, probabilities: FloatArray, predicted: BoolArray, timing: Timing
+        self,
+        theta: ArrayLike,
+        qp: QP,
+        probabilities: FloatArray,
+        predicted: BoolArray,
+        timing: Timing,
     ) -> Result | None:
         assert self._analytic is not None
         start = time.perf_counter()
         active = probabilities >= WORKING_SET_THRESHOLD
-        candidate = self._analytic.solve(qp, active)
+        candidate = self._analytic.solve(theta, active)
         timing.solve = time.perf_counter() - start
         if candidate is None:
             return None

@@ -31,9 +31,9 @@ from tmpc.solvers.base import (
     Solution,
     SolverAdapter,
     WarmStart,
-    get_adapter,
     registered,
 )
+from tmpc.solvers.base import get_adapter as _get_registered_adapter
 
 __all__ = [
     "CERTIFY_TOLERANCES",
@@ -105,6 +105,12 @@ def _load_adapters() -> None:
                 if error.name != module:
                     raise
         _loaded = True
+
+
+def get_adapter(name: str) -> SolverAdapter:
+    """The adapter instance for ``name`` (registering every adapter first), or a clear error."""
+    _load_adapters()
+    return _get_registered_adapter(name)
 
 
 def available_solvers() -> list[str]:

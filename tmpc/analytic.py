@@ -1,0 +1,117 @@
+r"""The analytic path of the execution loop (paper Section III-D), with cached solution maps.
+
+For a fixed active set 𝒜 of a :class:`~tmpc.qp.ParametricQP`, the solution of
+the equality-constrained QP (the active rows held as equalities, the paper's
+Lemma 2) is affine in θ,
+
+.. math::
+
+    z(θ) = Kθ + k, \qquad y_𝒜(θ) = Lθ + l, \qquad y_\text{eq}(θ) = L_\text{eq}θ + l_\text{eq},
+
+computed once per set by :func:`tmpc.solvers.kkt.affine_kkt_map` (one
+factorisation of the KKT system, no inverse). :class:`AnalyticSolver` keeps
+the maps of recently used sets in an LRU cache — as MLOPT keeps its
+"strategies" — so that for a set seen before, the analytic answer is one
+matrix–vector product. Whether the guessed set was right is *not* decided
+here: the pipeline certifies the answer against the original QP (feasible
+inactive rows, non-negative multipliers) and falls back otherwise.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Iterable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tmpc.errors import KKTError
+from tmpc.qp import ParametricQP
+from tmpc.solvers.kkt import affine_kkt_map
+
+__all__ = ["AnalyticSolver", "StackedMap"]
+
+FloatArray = NDArray[np.float64]
+
+
+class StackedMap:
+    """``[z; y_𝒜; y_eq] = M θ + c`` for one active set, as a single product.
+
+    Attributes
+    ----------
+    rows:
+        Indices of the active rows (where ``y_𝒜`` goes in the full dual vector).
+    n, m, p:
+        Sizes of z, of the full inequality dual, of the equality dual.
+    """
+
+    def __init__(self, parametric: ParametricQP, active: NDArray[np.bool_]) -> None:
+        affine = affine_kkt_map(parametric, active)
+        self.rows = np.flatnonzero(active)
+        self.n, self.m, self.p = parametric.n, parametric.m, parametric.p
+        self.matrix = np.ascontiguousarray(np.vstack([affine.K, affine.L, affine.L_eq]))
+        self.offset = np.concatenate([affine.k, affine.l, affine.l_eq])
+
+    def evaluate(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        """``(z, y, y_eq)`` at θ, ``y`` zero outside the active rows."""
+        stacked = self.matrix @ theta + self.offset
+        n, k = self.n, self.rows.size
+        y = np.zeros(self.m)
+        y[self.rows] = stacked[n : n + k]
+        return stacked[:n], y, (stacked[n + k :] if self.p else None)
+
+
+class AnalyticSolver:
+    """Analytic answers for guessed active sets, with an LRU cache of their solution maps.
+
+    Parameters
+    ----------
+    parametric:
+        The robot's parametric QP.
+    cache_size:
+        Number of active sets whose maps are kept (0 disables caching).
+    """
+
+    def __init__(self, parametric: ParametricQP, cache_size: int = 512) -> None:
+        self.parametric = parametric
+        self.cache_size = cache_size
+        self._maps: OrderedDict[bytes, StackedMap | None] = OrderedDict()
+        self.hits = 0
+        self.misses = 0
+
+    def _map(self, active: NDArray[np.bool_]) -> StackedMap | None:
+        key = np.packbits(active).tobytes()
+        if key in self._maps:
+            self.hits += 1
+            self._maps.move_to_end(key)
+            return self._maps[key]
+        self.misses += 1
+        try:
+            stacked: StackedMap | None = StackedMap(self.parametric, active)
+        except KKTError:  # dependent active rows: this guess has no analytic answer
+            stacked = None
+        if self.cache_size:
+            self._maps[key] = stacked
+            if len(self._maps) > self.cache_size:
+                self._maps.popitem(last=False)
+        return stacked
+
+    def solve(
+        self, theta: ArrayLike, active: NDArray[np.bool_]
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None] | None:
+        """``(z, y, y_eq)`` with the rows ``active`` as equalities, or ``None`` if singular."""
+        stacked = self._map(active)
+        if stacked is None:
+            return None
+        return stacked.evaluate(np.asarray(theta, dtype=float))
+
+    def warm(self, active_sets: Iterable[ArrayLike]) -> int:
+        """Precompute the maps of ``active_sets`` (e.g. the most frequent in training data).
+
+        Returns the number of sets whose map could be built.
+        """
+        built = 0
+        for active in active_sets:
+            built += self._map(np.asarray(active, dtype=bool)) is not None
+        self.hits = self.misses = 0
+        return built
