@@ -8,6 +8,7 @@ numbers more slowly, and warns once.
 
 from __future__ import annotations
 
+import importlib
 import warnings
 from types import ModuleType
 
@@ -16,7 +17,7 @@ __all__ = ["AVAILABLE", "compiled"]
 
 def _load() -> ModuleType | None:
     try:
-        from tmpc import _kernels  # type: ignore[attr-defined]
+        module = importlib.import_module("tmpc._kernels")
     except ImportError:
         warnings.warn(
             "tmpc's compiled kernels (tmpc._kernels) are not built; using the slower NumPy "
@@ -25,7 +26,7 @@ def _load() -> ModuleType | None:
             stacklevel=3,
         )
         return None
-    return _kernels
+    return module
 
 
 _MODULE = _load()
