@@ -1,11 +1,12 @@
 """Shared look of the figures: colours per method, the paper's hatching, saving as PNG + PDF.
 
 matplotlib is imported with the non-interactive Agg backend inside
-:func:`pyplot`, so drawing never needs a display.
+:func:`pyplot` (except in a Jupyter kernel), so drawing never needs a display.
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +45,15 @@ PAPER_STYLE: dict[str, Any] = {
 
 
 def pyplot() -> Any:
-    """``matplotlib.pyplot`` on the Agg backend."""
+    """``matplotlib.pyplot``, on the Agg backend unless running inside a Jupyter kernel.
+
+    In a notebook the kernel's inline backend is kept, so that a figure
+    function's result is displayed.
+    """
     import matplotlib
 
-    matplotlib.use("Agg")
+    if "ipykernel" not in sys.modules:
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

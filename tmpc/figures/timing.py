@@ -132,6 +132,11 @@ def _end_to_end_series(block: pd.DataFrame) -> list[_Series]:
     return series
 
 
+def _present(series: list[_Series]) -> list[_Series]:
+    """The series with at least one finite value (a method the CSV lacks is not drawn)."""
+    return [item for item in series if np.isfinite(item.values).any()]
+
+
 def _offsets(groups: int, count: int, k: int) -> tuple[np.ndarray, float]:
     """x of the ``k``-th of ``count`` bars in each of ``groups`` groups, and the bar width."""
     width = 0.84 / max(count, 1)
@@ -168,13 +173,13 @@ def timing_figure(speedups: pd.DataFrame, robot: str) -> Any:
     order = ordered(block["solver"], SOLVERS)
     block = block.set_index("solver").loc[order].reset_index()
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(11, 8.5))
-    _draw_groups(top, order, _accounting_series(block))
+    _draw_groups(top, order, _present(_accounting_series(block)))
     top.set_title(
         "(a) the paper's accounting: solver time only, "
         r"$\alpha t_{RMPC} + (1-\alpha)(t_{RMPC}+t_{MPC})$ (labels: speedup)",
         fontsize=9,
     )
-    end_to_end = _end_to_end_series(block)
+    end_to_end = _present(_end_to_end_series(block))
     _draw_groups(bottom, order, end_to_end)
     labels = [item.label for item in end_to_end]
     if "paper_mean_tmpc" in block.columns and _TMPC_LABEL in labels:
