@@ -102,6 +102,14 @@ def test_no_loss_section_counts_uncertified_answers(folders: Path, tmp_path: Pat
     assert _row(_section(text, "## 4."), "tmpc")[2] == "2"
 
 
+def test_summary_rows(report: str) -> None:
+    summary = _section(report, "## Summary")
+    # fixture: full NMPC 0.1 s at K = 100, learned removal 5 ms -> 20x.
+    assert _row(summary, "NMPC speedup, learned removal, K = 100")[2] == "20.00×"
+    assert _row(summary, "no loss: largest closed-loop state gap")[2] == "1.00e-09"
+    assert _row(summary, "reduction, crazyflie")[1:3] == ["93.6 %", "88.0 %"]
+
+
 def test_accuracy_reduction_and_context(report: str) -> None:
     accuracy = _section(report, "## 3.")
     upkie = accuracy.split("**Crazyflie")[0]

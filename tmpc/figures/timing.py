@@ -39,6 +39,7 @@ STAGES: dict[str, str] = {
     "t_build": "build QP",
     "t_solve": "reduced solve",
     "t_verify": "verify",
+    "t_polish": "polish",
     "t_repair": "repair",
     "t_full": "full fallback",
 }

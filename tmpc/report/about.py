@@ -18,7 +18,7 @@ from tmpc.errors import TmpcError
 from tmpc.figures.inputs import ROBOTS, ordered
 from tmpc.figures.learning import reduction_values
 from tmpc.report.claims import test_rows
-from tmpc.report.context import ReportContext, number, pct, table, times
+from tmpc.report.context import ReportContext, certified, number, pct, table, times
 
 __all__ = ["limitations_section", "provenance_section", "robots_section", "summary_section"]
 
@@ -65,10 +65,17 @@ def summary_section(ctx: ReportContext) -> list[str]:
             )  # fmt: skip
     sweep = ctx.csv("sweep.csv")
     if sweep is not None:
-        bad = int((~sweep["certified"].astype(str).str.lower().eq("true")).sum())
+        pipeline = sweep[sweep["method"].isin(("tmpc", "oracle", "kkt"))]
+        bad = int((~certified(pipeline)).sum())
         rows.append(
-            ["no loss: uncertified answers", "(not stated)", f"{bad} of {len(sweep)}", "§4"]
+            [
+                "no loss: uncertified TransformerMPC answers",
+                "(not stated)",
+                f"{bad} of {len(pipeline)}",
+                "§4",
+            ]
         )
+    rows += _loop_rows(ctx)
     if not rows:
         return ["## Summary", "", "*No results yet: run `./reproduce.sh`.*", ""]
     return [
@@ -76,6 +83,27 @@ def summary_section(ctx: ReportContext) -> list[str]:
         "",
         *table(["claim", "paper", "ours", "details"], rows, "lll"),
     ]
+
+
+def _loop_rows(ctx: ReportContext) -> list[list[str]]:
+    """Summary rows of the closed loops and of the NMPC benchmark."""
+    rows = []
+    closed = ctx.csv("closed_loop.csv")
+    if closed is not None:
+        from tmpc.bench.closed_loop import trajectory_gaps
+
+        gap = trajectory_gaps(closed)["max_state_gap"].max()
+        rows.append(["no loss: largest closed-loop state gap", "(not stated)", number(gap), "§4"])
+    nmpc = ctx.csv("nmpc.csv")
+    if nmpc is not None:
+        from tmpc.bench.nmpc import summarise
+
+        summary = summarise(nmpc)
+        k = summary["obstacles"].max()
+        learned = summary[(summary["obstacles"] == k) & (summary["method"] == "learned")]
+        value = times(learned["speedup"].iloc[0]) if len(learned) else "–"
+        rows.append([f"NMPC speedup, learned removal, K = {k}", "(no number)", value, "§5"])
+    return rows
 
 
 def _robot_row(name: str, card: dict[str, Any] | None) -> list[str]:

@@ -23,7 +23,7 @@ import pandas as pd
 
 from tmpc.figures.inputs import Inputs
 
-__all__ = ["ReportContext", "ms", "number", "pct", "table", "times"]
+__all__ = ["ReportContext", "certified", "ms", "number", "pct", "table", "times"]
 
 
 def ms(seconds: Any) -> str:
@@ -54,6 +54,11 @@ def number(value: Any, digits: int = 3) -> str:
     if value != 0 and abs(value) < 1e-3:
         return f"{value:.{max(digits - 1, 0)}e}"
     return f"{value:.{digits}g}"
+
+
+def certified(frame: pd.DataFrame) -> pd.Series:
+    """The ``certified`` column as booleans (``True``/``"True"``; missing counts as not)."""
+    return frame["certified"].astype(str).str.lower().eq("true")
 
 
 def _finite(value: Any) -> bool:

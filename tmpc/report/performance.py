@@ -15,31 +15,27 @@ import pandas as pd
 
 from tmpc.figures import NMPC_STEM, stem
 from tmpc.figures.inputs import ROBOTS, SOLVERS, ordered
-from tmpc.report.context import ReportContext, ms, number, pct, table, times
+from tmpc.report.context import ReportContext, certified, ms, number, pct, table, times
 
 __all__ = ["nmpc_section", "no_loss_section"]
 
 _PIPELINE_METHODS = ("tmpc", "oracle", "kkt")
 
 
-def _certified(frame: pd.DataFrame) -> pd.Series:
-    return frame["certified"].astype(str).str.lower().eq("true")
-
-
 def _sweep_lines(sweep: pd.DataFrame) -> list[str]:
-    certified = _certified(sweep)
+    ok = certified(sweep)
     rows = []
     for method, block in sweep.groupby("method", sort=False):
-        good = block[_certified(block)]
+        good = block[certified(block)]
         rows.append(
-            [method, len(block), int((~_certified(block)).sum()),
+            [method, len(block), int((~certified(block)).sum()),
              number(good["dz"].max()) if "dz" in good else "–",
              number(good["objective_gap"].max()) if "objective_gap" in good else "–"]
         )  # fmt: skip
     pipeline = sweep[sweep["method"].isin(_PIPELINE_METHODS)]
-    uncertified = int((~_certified(pipeline)).sum())
+    uncertified = int((~certified(pipeline)).sum())
     return [
-        f"**The sweep.** {int(certified.sum())} of {len(sweep)} timed answers are certified "
+        f"**The sweep.** {int(ok.sum())} of {len(sweep)} timed answers are certified "
         f"optimal for the original QP; TransformerMPC, the oracle and the analytic path returned "
         f"**{uncertified} uncertified answer{'' if uncertified == 1 else 's'}** (a pipeline "
         "that cannot certify even the full QP raises instead of answering, and the sweep "

@@ -12,7 +12,7 @@ import pandas as pd
 from tmpc import paper
 from tmpc.figures import stem
 from tmpc.figures.inputs import PAPER_FIGURE, ROBOT_LABELS, ROBOTS, SOLVERS, ordered
-from tmpc.report.context import ReportContext, ms, pct, table, times
+from tmpc.report.context import ReportContext, certified, ms, pct, table, times
 
 __all__ = ["accounting_paragraph", "robot_tables", "timing_section"]
 
@@ -51,8 +51,8 @@ def accounting_paragraph(speedups: pd.DataFrame, sweep: pd.DataFrame | None) -> 
 
 
 def _left_out(sweep: pd.DataFrame) -> list[str]:
-    tmpc = sweep[(sweep["method"] == "tmpc") & sweep["certified"].astype(bool)]
-    parts = [c for c in ("t_inference", "t_build", "t_verify") if c in tmpc.columns]
+    tmpc = sweep[(sweep["method"] == "tmpc") & certified(sweep)]
+    parts = [c for c in ("t_inference", "t_build", "t_verify", "t_polish") if c in tmpc.columns]
     if not len(tmpc) or not parts:
         return []
     means = tmpc[parts].mean()
@@ -61,7 +61,9 @@ def _left_out(sweep: pd.DataFrame) -> list[str]:
     return [
         f"What the formula leaves out, measured in the sweep (mean per QP over all robots and "
         f"solvers): inference {ms(means.get('t_inference'))} ms, QP building "
-        f"{ms(means.get('t_build'))} ms, verification {ms(means.get('t_verify'))} ms — "
+        f"{ms(means.get('t_build'))} ms, verification {ms(means.get('t_verify'))} ms"
+        + (f", polishing {ms(means['t_polish'])} ms" if "t_polish" in means else "")
+        + " — "
         f"{pct(share)} of the mean end-to-end TransformerMPC time.",
         "",
     ]
