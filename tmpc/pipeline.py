@@ -323,7 +323,7 @@ class TransformerMPC:
         iterations = max(solution.iterations, 0)
 
         start = time.perf_counter()
-        answer, violated = self._verify(qp, kept, solution, timing)
+        answer, violated = self._verify(qp, kept, solution)
         timing.verify += time.perf_counter() - start
         rounds = 0
         start = time.perf_counter()
@@ -334,8 +334,17 @@ class TransformerMPC:
             guess = violated | (certificate_active(qp, solution.x, self.tolerances) & kept)
             solution = self._solve_rows(qp, kept, guess, solution.x)
             iterations += max(solution.iterations, 0)
-            answer, violated = self._verify(qp, kept, solution, timing)
+            answer, violated = self._verify(qp, kept, solution)
         timing.repair = time.perf_counter() - start
+        if (
+            answer is None
+            and violated is None
+            and solution.x is not None
+            and solution.y is not None
+        ):
+            answer = self._rescued(qp, solution.x, _expand(solution.y, kept, qp.m), timing)
+        elif answer is not None:
+            answer = self._polished(qp, *answer, timing)
         if answer is None:
             return self._solve_full(qp, predicted, warm_x, rounds, iterations, timing, reduced_time)
         x, y, y_eq, certificate = answer
@@ -369,15 +378,13 @@ class TransformerMPC:
         return adapter.solve(reduced, warm, self._settings)
 
     def _verify(
-        self, qp: QP, kept: BoolArray, solution: Solution, timing: Timing
+        self, qp: QP, kept: BoolArray, solution: Solution
     ) -> tuple[Answer | None, BoolArray | None]:
         """``(answer, None)`` when certified for the original QP, else ``(None, violated rows)``.
 
-        The answer is polished when the backend is not an active-set solver
-        (and, when the raw answer is feasible but narrowly uncertified, the
-        polished point may certify instead). ``violated`` is ``None`` when
-        repair cannot help (no answer, or a feasible answer that does not
-        certify even polished).
+        ``violated`` is ``None`` when repair cannot help: no answer, or a
+        feasible answer that does not certify (an inexact backend: the caller
+        may still polish it).
         """
         if solution.status != "optimal" or solution.x is None or solution.y is None:
             return None, None
@@ -387,11 +394,11 @@ class TransformerMPC:
         except ValueError:  # NaN in a backend's answer
             return None, None
         if certificate.optimal:
-            return self._polished(qp, solution.x, y, solution.y_eq, certificate, timing), None
+            return (solution.x, y, solution.y_eq, certificate), None
         violated = certificate.slack < -certificate.bounds["primal"]
-        if violated.any():
-            return None, (violated if not (violated & kept).any() else None)
-        return self._rescued(qp, solution.x, y, timing), None
+        if violated.any() and not (violated & kept).any():
+            return None, violated
+        return None, None
 
     def _solve_full(
         self,

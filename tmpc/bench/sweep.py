@@ -234,6 +234,7 @@ def _pipeline_row(
         "t_verify": timing.verify,
         "t_repair": timing.repair,
         "t_full": timing.full,
+        "t_polish": timing.polish,
         "t_reduced_adapter": result.reduced_solve_time,
         "status": "optimal",
         **_record(result, z_star, objective),
@@ -363,6 +364,11 @@ def run(args: argparse.Namespace) -> int:
     from tmpc.bench.speedups import format_table
 
     print(format_table(pd.read_csv(args.out / "speedups.csv")))
-    uncertified = int((~sweep["certified"].astype(bool)).sum())
-    print(f"uncertified answers in the sweep: {uncertified}")
+    uncertified = ~sweep["certified"].astype(bool)
+    accelerated = int((uncertified & sweep["method"].isin(["tmpc", "oracle", "kkt"])).sum())
+    plain = int((uncertified & sweep["method"].isin(["full", "full_warm"])).sum())
+    print(
+        f"uncertified answers of TransformerMPC (tmpc, oracle, kkt): {accelerated}; "
+        f"failures of the plain solvers (full, full_warm): {plain}"
+    )
     return 0
