@@ -109,12 +109,29 @@ def _train(config: dict[str, Any], out: Path) -> list[list[str]]:
     ]  # fmt: skip
 
 
-def _bench(name: str, extra: Callable[[Path], list[str]]) -> Callable[..., list[list[str]]]:
-    def commands(config: dict[str, Any], out: Path) -> list[list[str]]:
-        section = dict(config.get(name, {}))
-        return [["bench", name, *extra(out), *_flags(section)]]
+def _inference(config: dict[str, Any], out: Path) -> list[list[str]]:
+    section = dict(config.get("inference", {}))
+    return [["bench", "inference", "--robots", ",".join(_robots(config)),
+             "--models", str(out / "models"), "--data", str(out / "data"),
+             "--out", str(out / "results"), "--quiet", *_flags(section)]]  # fmt: skip
 
-    return commands
+
+def _solvers(config: dict[str, Any], out: Path) -> list[list[str]]:
+    section = dict(config.get("solvers", {}))
+    return [["bench", "solvers", "--out", str(out / "results"), "--quiet", *_flags(section)]]
+
+
+def _closed_loop(config: dict[str, Any], out: Path) -> list[list[str]]:
+    section = dict(config.get("closedloop", {}))
+    return [["bench", "closedloop", "--robots", *_robots(config), "--models", str(out / "models"),
+             "--out", str(out / "results"), *_flags(section)]]  # fmt: skip
+
+
+def _nmpc(config: dict[str, Any], out: Path) -> list[list[str]]:
+    section = dict(config.get("nmpc", {}))
+    return [["bench", "nmpc", "--out", str(out / "results" / "nmpc.csv"),
+             "--figures", str(out / "figures"), "--work", str(out / "runs" / "nmpc"),
+             "--quiet", *_flags(section)]]  # fmt: skip
 
 
 def _sweep(config: dict[str, Any], out: Path) -> list[list[str]]:
@@ -128,34 +145,27 @@ def _sweep(config: dict[str, Any], out: Path) -> list[list[str]]:
     return [["bench", "sweep", "--config", str(path), "--out", str(out / "results"), "--quiet"]]
 
 
-def _nmpc_paths(out: Path) -> list[str]:
-    return ["--out", str(out / "results" / "nmpc.csv"), "--figures", str(out / "figures"),
-            "--work", str(out / "runs" / "nmpc"), "--quiet"]  # fmt: skip
+def _figures(config: dict[str, Any], out: Path) -> list[list[str]]:
+    return [["figures", "--results", str(out / "results"), "--out", str(out / "figures")]]
+
+
+def _report(config: dict[str, Any], out: Path) -> list[list[str]]:
+    return [["report", "--results", str(out / "results"), "--figures", str(out / "figures"),
+             "--out", str(out / "paper" / "report.md")]]  # fmt: skip
 
 
 STAGES: tuple[Stage, ...] = (
-    Stage("data", (), _data,
-          lambda c: [f"data/{r}/card.json" for r in _robots(c)]),
+    Stage("data", (), _data, lambda c: [f"data/{r}/card.json" for r in _robots(c)]),
     Stage("train", ("data",), _train,
           lambda c: ["results/accuracy.csv"] + [f"models/{r}" for r in _robots(c)]),
-    Stage("inference", ("train",), _bench(
-        "inference", lambda out: ["--models", str(out / "models"), "--out", str(out / "results")]),
-        lambda c: ["results/inference.csv"]),
-    Stage("solvers", (), _bench("solvers", lambda out: ["--out", str(out / "results")]),
-          lambda c: ["results/solvers.csv"]),
+    Stage("inference", ("train",), _inference, lambda c: ["results/inference.csv"]),
+    Stage("solvers", (), _solvers, lambda c: ["results/solvers.csv"]),
     Stage("sweep", ("data", "train"), _sweep,
           lambda c: ["results/sweep.csv", "results/speedups.csv"]),
-    Stage("closedloop", ("train",), _bench(
-        "closedloop", lambda out: ["--models", str(out / "models"), "--out", str(out / "results")]),
-        lambda c: ["results/closed_loop.csv"]),
-    Stage("nmpc", (), _bench("nmpc", _nmpc_paths), lambda c: ["results/nmpc.csv"]),
-    Stage("figures", ("train", "inference", "solvers", "sweep", "closedloop", "nmpc"),
-          lambda c, out: [["figures", "--results", str(out / "results"),
-                           "--out", str(out / "figures")]]),
-    Stage("report", ("figures",),
-          lambda c, out: [["report", "--results", str(out / "results"), "--figures",
-                           str(out / "figures"), "--out", str(out / "paper" / "report.md")]],
-          lambda c: ["paper/report.md"]),
+    Stage("closedloop", ("train",), _closed_loop, lambda c: ["results/closed_loop.csv"]),
+    Stage("nmpc", (), _nmpc, lambda c: ["results/nmpc.csv"]),
+    Stage("figures", ("train", "inference", "solvers", "sweep", "closedloop", "nmpc"), _figures),
+    Stage("report", ("figures",), _report, lambda c: ["paper/report.md"]),
 )  # fmt: skip
 
 
@@ -176,7 +186,9 @@ def _run_command(argv: list[str], log: Path) -> None:
     with log.open("a") as handle:
         handle.write("$ tmpc " + " ".join(argv) + "\n")
         handle.flush()
-        result = subprocess.run(command, stdout=handle, stderr=subprocess.STDOUT, check=False)
+        result = subprocess.run(
+            command, stdout=handle, stderr=subprocess.STDOUT, check=False, cwd=REPO_ROOT
+        )
     if result.returncode != 0:
         tail = "\n".join(log.read_text().splitlines()[-25:])
         raise TmpcError(
@@ -263,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
     config.setdefault("mode", "smoke" if args.smoke else "full")
     out = args.out or (REPO_ROOT / "runs" / "smoke" if args.smoke else REPO_ROOT)
     print(f"tmpc reproduce: config {config_path}, outputs under {out}", flush=True)
-    seconds = run_stages(config, Path(out), set(args.force))
+    seconds = run_stages(config, Path(out).resolve(), set(args.force))
     print(f"tmpc reproduce: finished in {seconds:.0f} s", flush=True)
     return 0
 

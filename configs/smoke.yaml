@@ -1,0 +1,35 @@
+# The smoke reproduction CI runs (./reproduce.sh --smoke, outputs in runs/smoke): every
+# stage and code path on tiny data, in a few minutes. Its numbers mean nothing.
+mode: smoke
+robots: [upkie, crazyflie, atlas]
+
+data:
+  n: {upkie: 400, crazyflie: 400, atlas: 400}
+  seed: 0
+  chunk_size: 200
+
+train:
+  seed: 0
+  epochs: 3
+
+inference:
+  calls: 50
+  repeats: 2
+
+solvers:
+  repeats: 1
+  problems: LIPMWALK0,WHLIPBAL0,WHLIPBAL1
+
+sweep:
+  n_instances: 10
+  repeats: 1
+  warmup: 1
+  split_seed: 0
+
+closedloop:
+  episodes: 1
+  steps: 10
+  seed: 7
+
+nmpc:
+  config: configs/nmpc_smoke.yaml
