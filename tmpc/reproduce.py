@@ -146,12 +146,15 @@ def _sweep(config: dict[str, Any], out: Path) -> list[list[str]]:
 
 
 def _figures(config: dict[str, Any], out: Path) -> list[list[str]]:
-    return [["figures", "--results", str(out / "results"), "--out", str(out / "figures")]]
+    return [["figures", "--results", str(out / "results"), "--data", str(out / "data"),
+             "--out", str(out / "figures")]]  # fmt: skip
 
 
 def _report(config: dict[str, Any], out: Path) -> list[list[str]]:
+    readme = ["--readme", str(out / "README.md")] if (out / "README.md").exists() else []
     return [["report", "--results", str(out / "results"), "--figures", str(out / "figures"),
-             "--out", str(out / "paper" / "report.md")]]  # fmt: skip
+             "--data", str(out / "data"), "--out", str(out / "paper" / "report.md"),
+             *readme]]  # fmt: skip
 
 
 STAGES: tuple[Stage, ...] = (

@@ -28,7 +28,14 @@ from pathlib import Path
 from tmpc.figures.inputs import Inputs
 from tmpc.report.context import ReportContext
 
-__all__ = ["SECTION_TITLES", "add_arguments", "build_report", "run", "write_report"]
+__all__ = [
+    "SECTION_TITLES",
+    "add_arguments",
+    "build_report",
+    "run",
+    "update_readme",
+    "write_report",
+]
 
 #: Headings every report has (the tests check them).
 SECTION_TITLES = (
@@ -105,16 +112,49 @@ def write_report(results: Path, figures: Path, out: Path, data: Path = Path("dat
     return out
 
 
+README_START = "<!-- headline:start (written by `tmpc report --readme`; do not edit) -->"
+README_END = "<!-- headline:end -->"
+
+
+def update_readme(readme: Path, results: Path, figures: Path, report: Path, data: Path) -> None:
+    """Replace the README's headline block with the report's summary table.
+
+    The block sits between :data:`README_START` and :data:`README_END`; the
+    README must already hold both markers (a clear error otherwise).
+    """
+    from tmpc.errors import ConfigError
+    from tmpc.report.about import summary_section
+
+    text = readme.read_text()
+    if README_START not in text or README_END not in text:
+        raise ConfigError(
+            f"{readme} has no headline block; add the two lines {README_START!r} and "
+            f"{README_END!r} where the table should go"
+        )
+    ctx = ReportContext(Inputs(results, data), figures, readme)
+    summary = [line for line in summary_section(ctx) if not line.startswith("## ")]
+    relative = report.resolve().relative_to(readme.resolve().parent)
+    block = [README_START, *summary, f"Details, figures and the reasons for each gap: "
+             f"[{relative}]({relative}).", README_END]  # fmt: skip
+    head, rest = text.split(README_START, 1)
+    tail = rest.split(README_END, 1)[1]
+    readme.write_text(head + "\n".join(block) + tail)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI options of ``tmpc report``."""
     parser.add_argument("--results", type=Path, default=Path("results"), help="CSV folder")
     parser.add_argument("--figures", type=Path, default=Path("figures"), help="figure folder")
     parser.add_argument("--data", type=Path, default=Path("data"), help="datasets (cards)")
     parser.add_argument("--out", type=Path, default=Path("paper/report.md"), help="report path")
+    parser.add_argument("--readme", type=Path, help="also refresh this README's headline table")
 
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``tmpc report``."""
     path = write_report(args.results, args.figures, args.out, args.data)
     print(f"wrote {path}")
+    if args.readme is not None:
+        update_readme(args.readme, args.results, args.figures, args.out, args.data)
+        print(f"updated the headline table of {args.readme}")
     return 0
