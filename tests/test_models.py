@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -52,11 +53,16 @@ def _meta(folder: Path) -> dict:
     return json.loads((folder / "model.json").read_text())
 
 
-def test_training_lowers_the_loss(models: Path) -> None:
-    for name in ("transformer", "warmstart"):
+def test_training_lowers_the_loss(models: Path, data: TrainingData) -> None:
+    for name in ("transformer", "warmstart"):  # after the linear pre-fit
         history = _meta(models / name)["history"]
-        assert history["train_loss"][-1] < 0.7 * history["train_loss"][0]
+        assert history["train_loss"][-1] < history["train_loss"][0]
         assert min(history["validation_loss"]) < history["validation_loss"][0]
+    deep_only = ModelsConfig(
+        classifier=replace(SMALL, linear_skip=False), classifier_training=FAST
+    )
+    history = train_model("transformer", data, deep_only, device="cpu", progress=False)
+    assert history["history"]["train_loss"][-1] < 0.5 * history["history"]["train_loss"][0]
 
 
 def test_transformer_beats_all_inactive_on_coverage(models: Path) -> None:

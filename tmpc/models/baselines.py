@@ -59,8 +59,8 @@ GRIDS: dict[str, dict[str, list[Any]]] = {
     "mlp": {"hidden_layer_sizes": [(128, 128), (256, 256)], "alpha": [1e-4]},
     "rf": {"max_features": ["sqrt", 0.5], "min_samples_leaf": [1]},
     "gb": {"learning_rate": [0.1], "max_leaf_nodes": [31]},
-    "svm": {"C": [1.0, 10.0]},
-    "lr": {"C": [0.1, 1.0, 10.0]},
+    "svm": {"C": [1.0, 10.0, 100.0]},
+    "lr": {"C": [1.0, 10.0, 100.0, 1000.0]},
 }
 
 

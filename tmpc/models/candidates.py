@@ -63,7 +63,7 @@ def _onnx_candidate(model: Any, mean: np.ndarray, scale: np.ndarray) -> list[Can
     torch.onnx.export(
         model,
         (torch.zeros(1, mean.size),),
-        buffer,
+        buffer,  # type: ignore[arg-type]
         dynamo=False,
         input_names=["theta"],
         output_names=["logits"],

@@ -12,8 +12,8 @@ neighbour, so that the deployed forward does the least work:
 * for Π^w the de-standardisation of z (``z = s ⊙ o + μ_z``) into the head;
 * for the ``"rows"`` head the θ-independent row queries into one
   ``(H, m, d_h)`` constant;
-* the unconstrained skip ``g ⊙ f̃(x)`` into one affine map of raw θ
-  (``skip_weight``, ``skip_bias``).
+* the unconstrained skip ``g ⊙ f̃(x)`` and the linear skip ``W x + c``
+  into one affine map of raw θ (``skip_weight``, ``skip_bias``).
 
 The result is a flat ``dict`` of arrays (``deployed.npz`` in a checkpoint)
 read by :class:`NumpyForward` (this module) and by the compiled kernel
@@ -98,24 +98,28 @@ def export_weights(
         head = HEAD_FLATTEN
     output = OUTPUT_SIGMOID if output_scaler is None else OUTPUT_IDENTITY
     n_out = spec.n_rows if output_scaler is None else spec.n_decision
-    if config.unconstrained_skip:
-        arrays.update(_export_skip(model, theta_scaler, output_scaler))
+    if config.unconstrained_skip or config.linear_skip:
+        arrays.update(_export_skip(model, theta_scaler, output_scaler, n_out))
     arrays["dims"] = np.array(
         [spec.n_params, T, spec.token_width, d, H, config.d_feedforward, config.n_layers,
-         n_out, head, output, int(config.unconstrained_skip)],
+         n_out, head, output, int(config.unconstrained_skip or config.linear_skip)],
         dtype=np.float64,
     )  # fmt: skip
     return {name: np.ascontiguousarray(value) for name, value in arrays.items()}
 
 
 def _export_skip(
-    model: Any, theta_scaler: Standardizer, output_scaler: Standardizer | None
+    model: Any, theta_scaler: Standardizer, output_scaler: Standardizer | None, n_out: int
 ) -> dict[str, FloatArray]:
-    """``g ⊙ (A x + c)`` with ``x = (θ - μ)/σ`` as ``θ @ skip_weight + skip_bias``."""
-    gain = _np(model.skip_gain)
-    A, c = _np(model.skip_matrix), _np(model.skip_offset)
-    weight = gain[:, None] * A / theta_scaler.scale  # (n_out, d)
-    bias = gain * (c - A @ (theta_scaler.mean / theta_scaler.scale))
+    """``g ⊙ (A x + c) + W x + b``, ``x = (θ - μ)/σ``, as ``θ @ skip_weight + skip_bias``."""
+    A, c = np.zeros((n_out, theta_scaler.mean.size)), np.zeros(n_out)
+    if model.config.unconstrained_skip:
+        gain = _np(model.skip_gain)
+        A, c = gain[:, None] * _np(model.skip_matrix), gain * _np(model.skip_offset)
+    if model.config.linear_skip:
+        A, c = A + _np(model.linear.weight), c + _np(model.linear.bias)
+    weight = A / theta_scaler.scale  # (n_out, d)
+    bias = c - A @ (theta_scaler.mean / theta_scaler.scale)
     if output_scaler is not None:
         weight, bias = weight * output_scaler.scale[:, None], bias * output_scaler.scale
     return {"skip_weight": weight.T.copy(), "skip_bias": bias}

@@ -31,7 +31,7 @@ from torch import nn
 
 from tmpc.errors import ConfigError
 
-__all__ = ["FitResult", "TrainConfig", "fit", "make_loss", "resolve_device"]
+__all__ = ["FitResult", "TrainConfig", "fit", "make_loss", "prefit_linear", "resolve_device"]
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,11 @@ class TrainConfig:
     weight_decay:
         AdamW decoupled weight decay.
     patience:
-        Stop after this many epochs without a better validation loss.
+        Stop after this many epochs without a better validation score.
+    selection:
+        The validation score that picks the epoch kept: ``"loss"`` (the
+        training loss on the validation split) or, for Π^c, ``"exact"``
+        (exact-set accuracy at threshold 0.5, ties broken by the loss).
     loss:
         ``"bce"`` (weighted binary cross-entropy) or ``"mse"`` (the paper's);
         Π^c only.
@@ -57,6 +61,11 @@ class TrainConfig:
         Weight of an active row's term in the BCE loss (``>= 1``).
     threads:
         CPU threads of PyTorch during training.
+    prefit_iterations:
+        L-BFGS iterations of the linear skip's pre-fit (logistic regression).
+    prefit_l2:
+        Ridge weight of that pre-fit (on the mean loss; ~0: the boundaries of
+        the active set are sharp, a weak penalty fits them best).
     """
 
     epochs: int = 400
@@ -64,9 +73,12 @@ class TrainConfig:
     learning_rate: float = 2e-3
     weight_decay: float = 1e-4
     patience: int = 40
+    selection: Literal["loss", "exact"] = "loss"
     loss: Literal["bce", "mse"] = "bce"
     positive_weight: float = 4.0
     threads: int = 1
+    prefit_iterations: int = 1000
+    prefit_l2: float = 1e-9
 
     def __post_init__(self) -> None:
         if self.epochs <= 0 or self.batch_size <= 0 or self.patience <= 0:
@@ -75,8 +87,10 @@ class TrainConfig:
             raise ConfigError(
                 "TrainConfig: learning_rate must be > 0, weight_decay >= 0, positive_weight >= 1"
             )
-        if self.threads <= 0:
-            raise ConfigError("TrainConfig.threads must be positive")
+        if self.threads <= 0 or self.prefit_iterations <= 0 or self.prefit_l2 < 0:
+            raise ConfigError(
+                "TrainConfig: threads and prefit_iterations must be positive, prefit_l2 >= 0"
+            )
 
 
 @dataclass
@@ -87,8 +101,11 @@ class FitResult:
     ----------
     train_loss, validation_loss:
         Loss per epoch (mean over instances).
+    validation_exact:
+        Π^c: exact-set accuracy at threshold 0.5 per epoch on the validation split.
     best_epoch:
-        Epoch (0-based) whose weights were kept.
+        Epoch (0-based) whose weights were kept; ``-1`` for the initial weights
+        (e.g. the pre-fitted linear model) when no epoch improved on them.
     seconds:
         Wall-clock training time.
     device:
@@ -97,6 +114,7 @@ class FitResult:
 
     train_loss: list[float] = field(default_factory=list)
     validation_loss: list[float] = field(default_factory=list)
+    validation_exact: list[float] = field(default_factory=list)
     best_epoch: int = 0
     seconds: float = 0.0
     device: str = "cpu"
@@ -128,14 +146,64 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def _mean_loss(model: nn.Module, loss: LossFn, x: torch.Tensor, y: torch.Tensor) -> float:
+def prefit_linear(
+    layer: nn.Linear,
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    classification: bool,
+    iterations: int = 200,
+    l2: float = 1e-6,
+) -> None:
+    r"""Fit ``layer`` alone: logistic regression or least squares, ridge ``l2 ‖W‖²``.
+
+    Classification minimises the mean binary cross-entropy of ``layer(x)``
+    against ``y`` with full-batch L-BFGS; regression solves the ridge normal
+    equations in float64.
+    """
+    if not classification:
+        design = np.column_stack([x, np.ones(x.shape[0])])
+        gram = design.T @ design + l2 * x.shape[0] * np.eye(design.shape[1])
+        solution = np.linalg.solve(gram, design.T @ y)
+        with torch.no_grad():
+            layer.weight.copy_(torch.as_tensor(solution[:-1].T))
+            layer.bias.copy_(torch.as_tensor(solution[-1]))
+        return
+    X = torch.as_tensor(x, dtype=torch.float32)
+    Y = torch.as_tensor(y, dtype=torch.float32)
+    optimizer = torch.optim.LBFGS(
+        layer.parameters(), lr=1.0, max_iter=iterations, line_search_fn="strong_wolfe"
+    )
+
+    def closure() -> torch.Tensor:
+        optimizer.zero_grad()
+        value = nn.functional.binary_cross_entropy_with_logits(layer(X), Y)
+        value = value + l2 * layer.weight.square().sum()
+        value.backward()
+        return value
+
+    optimizer.step(closure)
+
+
+def _validate(
+    model: nn.Module, loss: LossFn, x: torch.Tensor, y: torch.Tensor, classification: bool
+) -> tuple[float, float]:
+    """``(mean loss, exact-set accuracy at logit 0 or nan)`` on ``(x, y)``."""
     model.eval()
-    total = 0.0
+    total, exact = 0.0, 0.0
     with torch.no_grad():
         for start in range(0, x.shape[0], 4096):
             part = slice(start, start + 4096)
-            total += float(loss(model(x[part]), y[part])) * (y[part].shape[0])
-    return total / max(x.shape[0], 1)
+            out = model(x[part])
+            total += float(loss(out, y[part])) * (y[part].shape[0])
+            if classification:
+                exact += float(((out >= 0) == (y[part] > 0.5)).all(dim=1).sum())
+    n = max(x.shape[0], 1)
+    return total / n, exact / n if classification else float("nan")
+
+
+def _score(config: TrainConfig, loss: float, exact: float) -> tuple[float, float]:
+    """Smaller is better: the validation loss, or minus the exact accuracy then the loss."""
+    return (-exact, loss) if config.selection == "exact" else (loss, 0.0)
 
 
 def fit(
@@ -148,8 +216,15 @@ def fit(
     device: str = "auto",
     progress: bool = True,
     label: str = "train",
+    classification: bool = False,
 ) -> FitResult:
-    """Train ``model`` in place on standardised inputs/targets; keep its best epoch."""
+    """Train ``model`` in place on standardised inputs/targets; keep its best epoch.
+
+    ``classification``: outputs are logits of 0/1 targets (Π^c), which also
+    tracks the validation exact-set accuracy (and allows ``selection="exact"``).
+    """
+    if config.selection == "exact" and not classification:
+        raise ConfigError("selection='exact' applies to the active-set classifier only")
     from tqdm.auto import tqdm
 
     where = resolve_device(device)
@@ -169,8 +244,9 @@ def fit(
             optimizer, T_max=config.epochs, eta_min=0.05 * config.learning_rate
         )
         generator = torch.Generator().manual_seed(seed)
-        result = FitResult(device=str(where))
-        best = (np.inf, copy.deepcopy(model.state_dict()))
+        result = FitResult(device=str(where), best_epoch=-1)
+        initial = _score(config, *_validate(model, loss, xv, yv, classification))
+        best = (initial, copy.deepcopy(model.state_dict()))
         bar = tqdm(range(config.epochs), desc=label, disable=not progress, leave=False)
         for epoch in bar:
             model.train()
@@ -185,12 +261,13 @@ def fit(
                 total += float(value.detach()) * batch.numel()
             schedule.step()
             result.train_loss.append(total / x.shape[0])
-            result.validation_loss.append(_mean_loss(model, loss, xv, yv))
-            bar.set_postfix(
-                train=f"{result.train_loss[-1]:.4f}", val=f"{result.validation_loss[-1]:.4f}"
-            )
-            if result.validation_loss[-1] < best[0]:
-                best = (result.validation_loss[-1], copy.deepcopy(model.state_dict()))
+            value_loss, value_exact = _validate(model, loss, xv, yv, classification)
+            result.validation_loss.append(value_loss)
+            result.validation_exact.append(value_exact)
+            bar.set_postfix(train=f"{result.train_loss[-1]:.4f}", val=f"{value_loss:.4f}")
+            score = _score(config, value_loss, value_exact)
+            if score < best[0]:
+                best = (score, copy.deepcopy(model.state_dict()))
                 result.best_epoch = epoch
             elif epoch - result.best_epoch >= config.patience:
                 break

@@ -22,9 +22,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from tmpc.config import apply_overrides, from_dict, load_yaml
+from tmpc.config import apply_overrides, from_dict, load_yaml, to_dict
 from tmpc.errors import ConfigError
-from tmpc.models.trainers import MODELS, ModelsConfig
+from tmpc.models.trainers import MODELS, ModelsConfig, default_config
 
 __all__ = ["add_arguments", "load_config", "run", "train_robot"]
 
@@ -51,9 +51,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def load_config(path: Path | None, epochs: int | None = None) -> ModelsConfig:
-    """The :class:`ModelsConfig` of a YAML file (defaults when ``None``), epochs overridden."""
-    config = ModelsConfig() if path is None else from_dict(ModelsConfig, load_yaml(path))
+def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def load_config(
+    path: Path | None, epochs: int | None = None, robot: str | None = None
+) -> ModelsConfig:
+    """The robot's default :class:`ModelsConfig` updated by a YAML file, epochs overridden.
+
+    The YAML file may set any subset of the fields (nested mappings are merged
+    into the defaults of :func:`tmpc.models.trainers.default_config`).
+    """
+    values = to_dict(default_config(robot))
+    if path is not None:
+        values = _merge(values, load_yaml(path))
+    config = from_dict(ModelsConfig, values)
     if epochs is not None:
         if epochs <= 0:
             raise ConfigError(f"--epochs must be positive, got {epochs}")
@@ -141,7 +160,7 @@ def train_robot(
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of ``tmpc train``."""
-    config = load_config(args.config, args.epochs)
+    config = load_config(args.config, args.epochs, args.robot)
     train_robot(
         args.robot,
         _models(args.model),

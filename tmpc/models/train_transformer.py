@@ -38,7 +38,7 @@ def train_transformer(
     """Train Π^c or Π^w; returns ``(model.json content, files written)``."""
     import torch
 
-    from tmpc.models.fit import fit, make_loss
+    from tmpc.models.fit import fit, make_loss, prefit_linear
     from tmpc.models.trainers import classifier_metrics
     from tmpc.models.transformer import TokenTransformer
 
@@ -63,6 +63,15 @@ def train_transformer(
     torch.manual_seed(seed)
     n_outputs = data.spec.n_rows if classifier else data.spec.n_decision
     model = TokenTransformer(data.spec, arch, n_outputs, skip)
+    if arch.linear_skip:
+        prefit_linear(
+            model.linear,
+            data.x("train"),
+            targets[split.train],
+            classifier,
+            training.prefit_iterations,
+            training.prefit_l2,
+        )
     result = fit(
         model,
         loss,
@@ -73,6 +82,7 @@ def train_transformer(
         device,
         progress,
         label=f"{data.spec.robot} {name}",
+        classification=classifier,
     )
     weights = export_weights(model, data.spec, data.theta_scaler, output_scaler)
     forward = NumpyForward(weights)
@@ -87,6 +97,7 @@ def train_transformer(
         "history": {
             "train_loss": result.train_loss,
             "validation_loss": result.validation_loss,
+            "validation_exact": result.validation_exact,
             "best_epoch": result.best_epoch,
         },
     }

@@ -35,9 +35,11 @@ from tmpc.models.transformer import TransformerConfig
 
 __all__ = [
     "MODELS",
+    "ROBOT_DEFAULTS",
     "ModelsConfig",
     "TrainingData",
     "accuracy_rows",
+    "default_config",
     "train_model",
 ]
 
@@ -84,6 +86,19 @@ class ModelsConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.target_coverage <= 1.0:
             raise ConfigError(f"target_coverage must be in (0, 1], got {self.target_coverage}")
+
+
+#: Per-robot changes to :class:`ModelsConfig`'s defaults (fields as in the YAML file),
+#: measured on the default datasets (``tmpc data``, 20 000 instances, seed 0); see
+#: :func:`default_config`.
+ROBOT_DEFAULTS: dict[str, dict[str, Any]] = {}
+
+
+def default_config(robot: str | None = None) -> ModelsConfig:
+    """:class:`ModelsConfig` with the changes of :data:`ROBOT_DEFAULTS` for ``robot``."""
+    from tmpc.config import from_dict
+
+    return from_dict(ModelsConfig, ROBOT_DEFAULTS.get(robot or "", {}))
 
 
 @dataclass(frozen=True, eq=False)

@@ -47,13 +47,23 @@ active), for Π^w the unconstrained optimum ``z_u(θ)`` itself (the network
 learns the correction). Being affine in θ it adds no information a linear
 model of θ could not compute; it is a prior on *where* to look, worth
 ``m`` (or ``n``) parameters.
+
+With ``linear_skip`` (default) the outputs also get a learned affine map
+``W x + c`` of standardised θ: a "wide and deep" output. The trainer first
+fits it alone (logistic regression for Π^c, least squares for Π^w, with the
+head's last layer initialised at zero so that the model *is* that linear
+model), then trains everything: the encoder learns the nonlinear remainder,
+and early stopping on the validation loss never returns a model worse than
+the linear one. (For Atlas most of the active set is linear in θ: logistic
+regression alone reaches 92 % exact accuracy.) The affine map subsumes the
+unconstrained skip, which is off by default.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 import torch
@@ -86,6 +96,8 @@ class TransformerConfig:
     unconstrained_skip:
         Add the learned multiple of the unconstrained slack (Π^c) or
         solution (Π^w) to the outputs (see the module docstring).
+    linear_skip:
+        Add a learned affine map of θ to the outputs (see the module docstring).
     """
 
     d_model: int = 32
@@ -94,7 +106,8 @@ class TransformerConfig:
     d_feedforward: int = 64
     dropout: float = 0.0
     head: Literal["flatten", "rows"] = "flatten"
-    unconstrained_skip: bool = True
+    unconstrained_skip: bool = False
+    linear_skip: bool = True
 
     def __post_init__(self) -> None:
         if min(self.d_model, self.n_heads, self.n_layers, self.d_feedforward) <= 0:
@@ -254,6 +267,13 @@ class TokenTransformer(nn.Module):
             self.register_buffer("skip_matrix", torch.as_tensor(skip.matrix, dtype=torch.float32))
             self.register_buffer("skip_offset", torch.as_tensor(skip.offset, dtype=torch.float32))
             self.skip_gain = nn.Parameter(torch.zeros(n_outputs))
+        if config.linear_skip:
+            self.linear = nn.Linear(spec.n_params, n_outputs)
+            nn.init.zeros_(self.linear.weight)
+            nn.init.zeros_(self.linear.bias)
+            last = cast(nn.Linear, self.head.ff2 if config.head == "rows" else self.head)
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
 
     def encode(self, theta: torch.Tensor) -> torch.Tensor:
         """``(B, T, d)`` encodings of standardised θ ``(B, d_θ)``."""
@@ -267,4 +287,6 @@ class TokenTransformer(nn.Module):
         out = self.head(encoded if self.config.head == "rows" else encoded.flatten(1))
         if self.config.unconstrained_skip:
             out = out + self.skip_gain * (theta @ self.skip_matrix.T + self.skip_offset)
+        if self.config.linear_skip:
+            out = out + self.linear(theta)
         return out
