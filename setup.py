@@ -68,7 +68,10 @@ def qpoases_extension() -> Pybind11Extension:
 
 def kernels_extension() -> Pybind11Extension:
     return Pybind11Extension(
-        "tmpc._kernels", ["tmpc/_kernels.cpp"], extra_compile_args=["-O3"], cxx_std=17
+        "tmpc._kernels",
+        ["tmpc/_kernels.cpp"],
+        extra_compile_args=["-O3", "-fopenmp-simd"],
+        cxx_std=17,
     )
 
 

@@ -1,7 +1,8 @@
 // Hot-path kernels of tmpc's execution loop, each one pass over the data.
 //
 // The NumPy reference implementations live beside their callers
-// (tmpc/certificate.py: _residuals_numpy, tmpc/solvers/twosided.py: row_layout_numpy)
+// (tmpc/certificate.py: _residuals_numpy, tmpc/solvers/twosided.py: *_numpy,
+// tmpc/qp.py: RowMetadata.select_numpy)
 // and the tests check that both agree. These exist because the execution loop
 // verifies every answer and rebuilds a reduced problem at every MPC step: a
 // dozen NumPy calls of ~1 us each would cost more than the solver they wrap.
@@ -37,23 +38,25 @@ void check_finite(const char* name, const double* v, py::ssize_t size) {
     }
 }
 
-// Dot product with four independent accumulators (lets the compiler pipeline it
-// without -ffast-math, which a single running sum would need).
+// Vector widths chosen at run time for the CPU at hand (GCC function multiversioning):
+// the same binary runs everywhere, and uses AVX2/AVX-512 where present.
+#if defined(__GNUC__) && defined(__x86_64__) && !defined(__clang__)
+#define TMPC_MULTIVERSION __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define TMPC_MULTIVERSION
+#endif
+
+// Dot product; the simd reduction lets the compiler vectorise it without
+// -ffast-math (which would also drop the NaN checks this file relies on).
 inline double dot(const double* a, const double* b, py::ssize_t size) {
-    double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-    py::ssize_t j = 0;
-    for (; j + 4 <= size; j += 4) {
-        s0 += a[j] * b[j];
-        s1 += a[j + 1] * b[j + 1];
-        s2 += a[j + 2] * b[j + 2];
-        s3 += a[j + 3] * b[j + 3];
-    }
-    for (; j < size; ++j) s0 += a[j] * b[j];
-    return (s0 + s1) + (s2 + s3);
+    double sum = 0.0;
+#pragma omp simd reduction(+ : sum)
+    for (py::ssize_t j = 0; j < size; ++j) sum += a[j] * b[j];
+    return sum;
 }
 
 // One pass over a row-major (rows x cols) M: mx = M x (returns max |mx_i|), t = M^T w.
-double matvec_both(const double* M, const double* x, const double* w, double* mx, double* t,
+TMPC_MULTIVERSION double matvec_both(const double* M, const double* x, const double* w, double* mx, double* t,
                    py::ssize_t rows, py::ssize_t cols) {
     std::fill(t, t + cols, 0.0);
     double largest = 0.0;
@@ -63,6 +66,7 @@ double matvec_both(const double* M, const double* x, const double* w, double* mx
         largest = std::max(largest, std::fabs(mx[i]));
         const double wi = w[i];
         if (wi != 0.0) {
+#pragma omp simd
             for (py::ssize_t j = 0; j < cols; ++j) t[j] += row[j] * wi;
         }
     }
@@ -144,80 +148,148 @@ py::tuple kkt_residuals(const Vector& P, const Vector& q, const Vector& G, const
                           eq_scale);
 }
 
-// Two-sided layout of one-sided rows (see tmpc/solvers/twosided.py: row_layout_numpy).
-// Returns (n_bounds, bound_rows, bound_columns, bound_coefficients, bound_upper,
-//          primary_rows, secondary_rows, secondary_slot, constraint, side, scale).
-py::tuple row_layout(const Index& bound_column, const Vector& bound_coefficient,
-                     const Index& pair, py::ssize_t n) {
-    const py::ssize_t m = bound_column.size();
+// One-sided rows G z <= h merged into DAQP/qpOASES-style limits (see
+// tmpc/solvers/twosided.py: to_two_sided_numpy for the reference and the rules).
+// Returns (n_bounds, upper, lower, primary_rows, constraint, side, scale), where
+// upper/lower hold the n_bounds simple-bound limits first, then one entry per
+// general (primary) row; missing limits are +-infinity.
+py::tuple two_sided(const Vector& h, const Index& bound_column, const Vector& bound_coefficient,
+                    const Index& pair, py::ssize_t n, double infinity) {
+    const py::ssize_t m = h.size();
+    check_size("bound_column", bound_column.size(), m);
     check_size("bound_coefficient", bound_coefficient.size(), m);
     check_size("pair", pair.size(), m);
     const std::int64_t* column = bound_column.data();
     const double* coefficient = bound_coefficient.data();
     const std::int64_t* partner = pair.data();
-    std::vector<std::int64_t> bound_rows, primary_rows, secondary_rows;
+    const double* hp = h.data();
+    bool any_bound = false;
+    py::ssize_t n_general = 0;
     for (py::ssize_t r = 0; r < m; ++r) {
         if (column[r] >= 0) {
-            bound_rows.push_back(r);
+            any_bound = true;
+            continue;
+        }
+        const std::int64_t other = partner[r];
+        const bool paired = other >= 0 && other < m && column[other] < 0;
+        if (!paired || r < other) ++n_general;
+    }
+    const py::ssize_t n_bounds = any_bound ? n : 0;
+    Vector upper(n_bounds + n_general), lower(n_bounds + n_general);
+    Index primary_rows(n_general), constraint(m), side(m);
+    Vector scale(m);
+    double* up = upper.mutable_data();
+    double* lo = lower.mutable_data();
+    std::int64_t* primary = primary_rows.mutable_data();
+    std::int64_t* c = constraint.mutable_data();
+    std::int64_t* sd = side.mutable_data();
+    double* sc = scale.mutable_data();
+    std::fill(up, up + n_bounds + n_general, infinity);
+    std::fill(lo, lo + n_bounds + n_general, -infinity);
+    py::ssize_t k = 0;
+    for (py::ssize_t r = 0; r < m; ++r) {  // bounds and primary rows
+        if (column[r] >= 0) {
+            const double a = coefficient[r];
+            const double limit = hp[r] / a;
+            c[r] = column[r];
+            sd[r] = a > 0 ? 1 : -1;
+            sc[r] = std::fabs(a);
+            if (a > 0) up[column[r]] = limit; else lo[column[r]] = limit;
             continue;
         }
         const std::int64_t other = partner[r];
         const bool paired = other >= 0 && other < m && column[other] < 0;
         if (!paired || r < other) {
-            primary_rows.push_back(r);
-        } else {
-            secondary_rows.push_back(r);
+            primary[k] = r;
+            c[r] = n_bounds + k;
+            sd[r] = 1;
+            sc[r] = 1.0;
+            up[n_bounds + k] = hp[r];
+            ++k;
         }
     }
-    const py::ssize_t n_bounds = bound_rows.empty() ? 0 : n;
-    Index constraint(m), side(m);
-    Vector scale(m);
-    std::int64_t* c = constraint.mutable_data();
-    std::int64_t* sd = side.mutable_data();
-    double* sc = scale.mutable_data();
-    const auto nb = static_cast<py::ssize_t>(bound_rows.size());
-    Index b_rows(nb), b_columns(nb);
-    Vector b_coefficients(nb);
-    py::array_t<bool> b_upper(nb);
-    for (py::ssize_t k = 0; k < nb; ++k) {
-        const std::int64_t r = bound_rows[k];
-        const double a = coefficient[r];
-        b_rows.mutable_data()[k] = r;
-        b_columns.mutable_data()[k] = column[r];
-        b_coefficients.mutable_data()[k] = a;
-        b_upper.mutable_data()[k] = a > 0;
-        c[r] = column[r];
-        sd[r] = a > 0 ? 1 : -1;
-        sc[r] = std::fabs(a);
+    for (py::ssize_t r = 0; r < m; ++r) {  // negated partners set the lower limits
+        if (column[r] >= 0) continue;
+        const std::int64_t other = partner[r];
+        const bool paired = other >= 0 && other < m && column[other] < 0;
+        if (paired && r > other) {
+            c[r] = c[other];
+            sd[r] = -1;
+            sc[r] = 1.0;
+            lo[c[r]] = -hp[r];
+        }
     }
-    const auto np_ = static_cast<py::ssize_t>(primary_rows.size());
-    Index p_rows(np_);
-    for (py::ssize_t k = 0; k < np_; ++k) {
-        const std::int64_t r = primary_rows[k];
-        p_rows.mutable_data()[k] = r;
-        c[r] = n_bounds + k;
-        sd[r] = 1;
-        sc[r] = 1.0;
+    return py::make_tuple(n_bounds, upper, lower, primary_rows, constraint, side, scale);
+}
+
+// Row metadata of the rows `index` of a QP: (stage, side, pair, bound_column,
+// bound_coefficient), pairs renumbered and broken when one side is dropped.
+py::tuple select_rows(const Index& index, const Index& stage, const Index& side,
+                      const Index& pair, const Index& bound_column,
+                      const Vector& bound_coefficient) {
+    const py::ssize_t m = stage.size();
+    const py::ssize_t k = index.size();
+    const std::int64_t* rows = index.data();
+    std::vector<std::int64_t> position(m, -1);
+    for (py::ssize_t i = 0; i < k; ++i) {
+        if (rows[i] < 0 || rows[i] >= m) throw py::index_error("row index out of range");
+        position[rows[i]] = i;
     }
-    const auto ns = static_cast<py::ssize_t>(secondary_rows.size());
-    Index s_rows(ns), s_slot(ns);
-    for (py::ssize_t k = 0; k < ns; ++k) {
-        const std::int64_t r = secondary_rows[k];
-        s_rows.mutable_data()[k] = r;
-        c[r] = c[partner[r]];
-        s_slot.mutable_data()[k] = c[r] - n_bounds;
-        sd[r] = -1;
-        sc[r] = 1.0;
+    Index new_stage(k), new_side(k), new_pair(k), new_column(k);
+    Vector new_coefficient(k);
+    for (py::ssize_t i = 0; i < k; ++i) {
+        const std::int64_t r = rows[i];
+        const std::int64_t other = pair.data()[r];
+        const std::int64_t moved = other >= 0 ? position[other] : -1;
+        new_stage.mutable_data()[i] = stage.data()[r];
+        new_pair.mutable_data()[i] = moved;
+        new_side.mutable_data()[i] = moved >= 0 ? side.data()[r] : 0;
+        new_column.mutable_data()[i] = bound_column.data()[r];
+        new_coefficient.mutable_data()[i] = bound_coefficient.data()[r];
     }
-    return py::make_tuple(n_bounds, b_rows, b_columns, b_coefficients, b_upper, p_rows, s_rows,
-                          s_slot, constraint, side, scale);
+    return py::make_tuple(new_stage, new_side, new_pair, new_column, new_coefficient);
+}
+
+// Per constraint: +1 upper side guessed active, -1 lower, 0 inactive (upper wins).
+py::array_t<std::int8_t> working_set(const py::array_t<bool, py::array::c_style | py::array::forcecast>& active,
+                                     const Index& constraint, const Index& side, py::ssize_t size) {
+    const py::ssize_t m = active.size();
+    check_size("constraint", constraint.size(), m);
+    py::array_t<std::int8_t> status(size);
+    std::int8_t* out = status.mutable_data();
+    std::fill(out, out + size, 0);
+    for (py::ssize_t r = 0; r < m; ++r) {
+        if (!active.data()[r]) continue;
+        const std::int64_t c = constraint.data()[r];
+        if (side.data()[r] > 0) out[c] = 1; else if (out[c] == 0) out[c] = -1;
+    }
+    return status;
+}
+
+// Per-row duals y >= 0 from signed multipliers (positive when the upper side binds).
+Vector row_duals(const Vector& signed_multipliers, const Index& constraint, const Index& side,
+                 const Vector& scale) {
+    const py::ssize_t m = constraint.size();
+    Vector y(m);
+    double* out = y.mutable_data();
+    for (py::ssize_t r = 0; r < m; ++r) {
+        const double value = signed_multipliers.data()[constraint.data()[r]] * side.data()[r];
+        out[r] = value > 0.0 ? value / scale.data()[r] : 0.0;
+    }
+    return y;
 }
 
 PYBIND11_MODULE(_kernels, module) {
-    module.doc() = "tmpc's hot-path kernels: KKT residuals and the two-sided row layout.";
+    module.doc() = "tmpc's hot-path kernels: KKT residuals, two-sided form, row selection.";
     module.def("kkt_residuals", &kkt_residuals, py::arg("P"), py::arg("q"), py::arg("G"),
                py::arg("h"), py::arg("x"), py::arg("y"), py::arg("A") = py::none(),
                py::arg("b") = py::none(), py::arg("y_eq") = py::none());
-    module.def("row_layout", &row_layout, py::arg("bound_column"), py::arg("bound_coefficient"),
-               py::arg("pair"), py::arg("n"));
+    module.def("two_sided", &two_sided, py::arg("h"), py::arg("bound_column"),
+               py::arg("bound_coefficient"), py::arg("pair"), py::arg("n"), py::arg("infinity"));
+    module.def("select_rows", &select_rows, py::arg("index"), py::arg("stage"), py::arg("side"),
+               py::arg("pair"), py::arg("bound_column"), py::arg("bound_coefficient"));
+    module.def("working_set", &working_set, py::arg("active"), py::arg("constraint"),
+               py::arg("side"), py::arg("size"));
+    module.def("row_duals", &row_duals, py::arg("signed_multipliers"), py::arg("constraint"),
+               py::arg("side"), py::arg("scale"));
 }

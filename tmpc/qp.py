@@ -24,6 +24,7 @@ A :class:`ParametricQP` is the family of QPs an MPC controller solves: ``P``,
 
 from __future__ import annotations
 
+import functools
 import operator
 from dataclasses import dataclass, field
 
@@ -32,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tmpc.certificate import Certificate, Tolerances, certify
 from tmpc.errors import InvalidParameterError, InvalidProblemError, NonConvexError
+from tmpc.kernels import compiled
 
 __all__ = [
     "QP",
@@ -126,34 +128,58 @@ class RowMetadata:
     def select(self, rows: IntArray) -> RowMetadata:
         """Metadata of the sub-QP that keeps ``rows`` (indices, in that order).
 
-        Built without validation (the arrays are consistent by construction):
+        Built without validation (the arrays are consistent by construction),
+        by one pass of the compiled kernel when the row structure is known:
         this runs once per reduced QP on the execution loop's hot path.
         """
+        rows = np.asarray(rows, dtype=np.int64)
+        kernels = compiled()
+        if kernels is None or self.bound_column is None or self.bound_coefficient is None:
+            return self.select_numpy(rows)
+        stage, side, pair, column, coefficient = kernels.select_rows(
+            rows, self.stage, self.side, self.pair, self.bound_column, self.bound_coefficient
+        )
+        return _unchecked_rows(stage, _pick(self.quantity, rows), side, pair, column, coefficient)
+
+    def select_numpy(self, rows: IntArray) -> RowMetadata:
+        """:meth:`select` in NumPy (the reference of the C++ kernel)."""
         rows = np.asarray(rows, dtype=np.int64)
         position = np.full(self.m, -1, dtype=np.int64)
         position[rows] = np.arange(rows.size)
         old_pair = self.pair[rows]
         new_pair = np.where(old_pair >= 0, position[np.maximum(old_pair, 0)], -1)
-        selected = object.__new__(RowMetadata)
-        values = {
-            "stage": self.stage[rows],
-            "quantity": _pick(self.quantity, rows),
-            "side": np.where(new_pair >= 0, self.side[rows], 0),
-            "pair": new_pair,
-            "bound_column": None if self.bound_column is None else self.bound_column[rows],
-            "bound_coefficient": (
-                None if self.bound_coefficient is None else self.bound_coefficient[rows]
-            ),
-        }
-        for name, value in values.items():
-            object.__setattr__(selected, name, value)
-        return selected
+        return _unchecked_rows(
+            self.stage[rows],
+            _pick(self.quantity, rows),
+            np.where(new_pair >= 0, self.side[rows], 0),
+            new_pair,
+            None if self.bound_column is None else self.bound_column[rows],
+            None if self.bound_coefficient is None else self.bound_coefficient[rows],
+        )
 
     def label(self, row: int) -> str:
         """Human-readable name of one row, e.g. ``"u[2] upper @k=3"``."""
         side = {1: " upper", -1: " lower", 0: ""}[int(self.side[row])]
         stage = f" @k={self.stage[row]}" if self.stage[row] >= 0 else ""
         return f"{self.quantity[row]}{side}{stage}"
+
+
+def _unchecked_rows(
+    stage: IntArray,
+    quantity: tuple[str, ...],
+    side: IntArray,
+    pair: IntArray,
+    bound_column: IntArray | None,
+    bound_coefficient: FloatArray | None,
+) -> RowMetadata:
+    """A RowMetadata from arrays already known to be consistent (no validation)."""
+    rows = object.__new__(RowMetadata)
+    for name, value in (
+        ("stage", stage), ("quantity", quantity), ("side", side), ("pair", pair),
+        ("bound_column", bound_column), ("bound_coefficient", bound_coefficient),
+    ):  # fmt: skip
+        object.__setattr__(rows, name, value)
+    return rows
 
 
 def _pick(names: tuple[str, ...], rows: IntArray) -> tuple[str, ...]:
@@ -492,7 +518,7 @@ class ParametricQP:
             raise InvalidParameterError(
                 f"θ has shape {array.shape}; {self.name} expects ({d},) or (k, {d})"
             )
-        if not np.all(np.isfinite(array)):
+        if not np.isfinite(array).all():
             bad = np.argwhere(~np.isfinite(np.atleast_2d(array)))[0]
             raise InvalidParameterError(
                 f"θ has NaN or infinite entries (first at {tuple(int(i) for i in bad)}); "
@@ -501,15 +527,27 @@ class ParametricQP:
         return array
 
     def linear_terms(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray | None]:
-        """``(q, h, b)`` for θ of shape ``(d,)`` or, vectorised, ``(k, d)``."""
+        """``(q, h, b)`` for θ of shape ``(d,)`` or, vectorised, ``(k, d)``.
+
+        One product with the stacked map ``[Q_θ; H_θ; B_θ]`` (built once);
+        ``q``, ``h`` and ``b`` are views into its result.
+        """
         theta = self.check_theta(theta)
-        q = self.q0 + theta @ self.q_theta.T
-        h = self.h0 + theta @ self.h_theta.T
-        b = None
+        offset, stacked = self._stacked
+        values = offset + stacked @ theta if theta.ndim == 1 else offset + theta @ stacked.T
+        n, m = self.n, self.m
+        q, h = values[..., :n], values[..., n : n + m]
+        return q, h, (values[..., n + m :] if self.A is not None else None)
+
+    @functools.cached_property
+    def _stacked(self) -> tuple[FloatArray, FloatArray]:
+        maps = [self.q_theta, self.h_theta]
+        offsets = [self.q0, self.h0]
         if self.A is not None:
             assert self.b0 is not None and self.b_theta is not None
-            b = self.b0 + theta @ self.b_theta.T
-        return q, h, b
+            maps.append(self.b_theta)
+            offsets.append(self.b0)
+        return np.concatenate(offsets), np.ascontiguousarray(np.vstack(maps))
 
     def instantiate(self, theta: ArrayLike) -> QP:
         """The QP for one θ of shape ``(d,)`` (see :meth:`instantiate_batch`)."""

@@ -53,18 +53,22 @@ def daqp_arrays(
     qp: QP, form: TwoSidedForm
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.int32]]:
     """``(A, bupper, blower, sense)`` for ``daqp.solve``: bounds, general rows, equalities."""
-    p = qp.p
-    bupper = np.concatenate([form.ub, form.u, qp.b if p else np.zeros(0)])
-    blower = np.concatenate([form.lb, form.l, qp.b if p else np.zeros(0)])
-    np.clip(bupper, -DAQP_INF, DAQP_INF, out=bupper)
-    np.clip(blower, -DAQP_INF, DAQP_INF, out=blower)
-    sense = np.zeros(bupper.size, dtype=np.int32)
+    bupper = np.minimum(form.upper, DAQP_INF)
+    blower = np.maximum(form.lower, -DAQP_INF)
     A = form.C
-    if p:
-        assert qp.A is not None
+    if qp.p:
+        assert qp.A is not None and qp.b is not None
         A = np.vstack([A, qp.A])
-        sense[bupper.size - p :] = SENSE_EQUALITY
-    return np.ascontiguousarray(A), bupper, blower, sense
+        bupper = np.concatenate([bupper, qp.b])
+        blower = np.concatenate([blower, qp.b])
+    sense = np.zeros(bupper.size, dtype=np.int32)
+    if qp.p:
+        sense[bupper.size - qp.p :] = SENSE_EQUALITY
+    return A, bupper, blower, sense
+
+
+#: DAQP sense flag per guessed status (-1 lower active, 0 inactive, +1 upper active).
+_SENSE_OF_STATUS = np.array([SENSE_ACTIVE | SENSE_LOWER, 0, SENSE_ACTIVE], dtype=np.int32)
 
 
 def working_set_sense(
@@ -72,10 +76,10 @@ def working_set_sense(
 ) -> NDArray[np.int32]:
     """DAQP ``sense`` flags marking the rows of ``active`` as the initial working set."""
     guess = form.working_set(active)
+    if guess.size == sense.size:
+        return _SENSE_OF_STATUS[guess + 1]
     flagged = sense.copy()
-    k = guess.size
-    flagged[:k][guess > 0] = SENSE_ACTIVE
-    flagged[:k][guess < 0] = SENSE_ACTIVE | SENSE_LOWER
+    flagged[: guess.size] = _SENSE_OF_STATUS[guess + 1]
     return flagged
 
 
@@ -100,13 +104,12 @@ class DaqpAdapter(SolverAdapter):
         if use_working_set:
             assert warm_start is not None and warm_start.active is not None
             sense = working_set_sense(form, cold_sense, warm_start.active)
-        f = np.ascontiguousarray(qp.q)
         setup_time = time.perf_counter() - start
         start = time.perf_counter()
-        x, _, exitflag, info = daqp.solve(qp.P, f, A, bupper, blower, sense, **settings)
+        x, _, exitflag, info = daqp.solve(qp.P, qp.q, A, bupper, blower, sense, **settings)
         if use_working_set and exitflag == EXITFLAG_OVERDETERMINED:
             use_working_set = False
-            x, _, exitflag, info = daqp.solve(qp.P, f, A, bupper, blower, cold_sense, **settings)
+            x, _, exitflag, info = daqp.solve(qp.P, qp.q, A, bupper, blower, cold_sense, **settings)
         solve_time = time.perf_counter() - start
         status = _STATUS.get(int(exitflag), STATUS_FAILED)
         lam = np.asarray(info.get("lam", np.zeros(bupper.size)), dtype=float)

@@ -134,7 +134,7 @@ def one_sided_form(qp: QP) -> TwoSidedForm:
     the adapters' ``form="one_sided"`` setting.
     """
     m = qp.m
-    return TwoSidedForm(
+    return TwoSidedForm.from_parts(
         lb=np.zeros(0),
         ub=np.zeros(0),
         C=qp.G,
@@ -161,7 +161,7 @@ def bounds_as_rows(form: TwoSidedForm, n: int) -> TwoSidedForm:
     constraint = np.where(
         is_bound, position[np.minimum(form.constraint, n - 1)], form.constraint - n + columns.size
     )
-    return TwoSidedForm(
+    return TwoSidedForm.from_parts(
         lb=np.zeros(0),
         ub=np.zeros(0),
         C=np.vstack([np.eye(n)[columns], form.C]),

@@ -25,9 +25,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tmpc.kernels import compiled
-from tmpc.qp import QP, RowMetadata
+from tmpc.qp import QP, bound_structure
 
-__all__ = ["RowLayout", "TwoSidedForm", "row_layout", "to_two_sided"]
+__all__ = ["TwoSidedForm", "to_two_sided", "to_two_sided_numpy"]
 
 
 @dataclass(frozen=True)
@@ -36,41 +36,74 @@ class TwoSidedForm:
 
     Attributes
     ----------
-    lb, ub:
-        ``(n,)`` simple bounds (``±inf`` where a variable has none), or
-        ``(0,)`` when the QP has no single-variable row.
+    upper, lower:
+        ``(n_bounds + n_general,)`` limits in the order DAQP, qpOASES and HiGHS
+        take them: the simple bounds of every variable first (``±inf`` where a
+        variable has none; none at all when the QP has no single-variable
+        row), then one entry per general row.
     C:
         ``(n_general, n)`` general rows.
-    l, u:
-        ``(n_general,)`` their lower and upper limits (``-inf`` allowed in ``l``).
     constraint:
         ``(m,)`` index of the constraint each one-sided row maps to: ``0..n-1``
-        for simple bounds (when ``lb`` is not empty), then ``n_bounds + j`` for
+        for simple bounds (when there are any), then ``n_bounds + j`` for
         general row ``j``.
     side:
         ``(m,)`` ``+1`` when the row is its constraint's upper side, ``-1`` lower.
     scale:
         ``(m,)`` positive factor with ``row = side * scale * constraint row``.
+    n_bounds:
+        Number of simple-bound entries (0 or n).
     """
 
-    lb: NDArray[np.float64]
-    ub: NDArray[np.float64]
+    upper: NDArray[np.float64]
+    lower: NDArray[np.float64]
     C: NDArray[np.float64]
-    l: NDArray[np.float64]  # noqa: E741
-    u: NDArray[np.float64]
     constraint: NDArray[np.int64]
     side: NDArray[np.int64]
     scale: NDArray[np.float64]
+    n_bounds: int
 
-    @property
-    def n_bounds(self) -> int:
-        """Number of simple-bound entries (0 or n)."""
-        return int(self.lb.size)
+    @classmethod
+    def from_parts(
+        cls,
+        lb: NDArray[np.float64],
+        ub: NDArray[np.float64],
+        C: NDArray[np.float64],
+        l: NDArray[np.float64],  # noqa: E741
+        u: NDArray[np.float64],
+        constraint: NDArray[np.int64],
+        side: NDArray[np.int64],
+        scale: NDArray[np.float64],
+    ) -> TwoSidedForm:
+        """A form from separate bound and general-row limits."""
+        upper = np.concatenate([ub, u])
+        lower = np.concatenate([lb, l])
+        return cls(upper, lower, C, constraint, side, scale, int(np.size(lb)))
 
     @property
     def n_general(self) -> int:
         """Number of two-sided general rows."""
         return int(self.C.shape[0])
+
+    @property
+    def ub(self) -> NDArray[np.float64]:
+        """``(n_bounds,)`` upper simple bounds."""
+        return self.upper[: self.n_bounds]
+
+    @property
+    def lb(self) -> NDArray[np.float64]:
+        """``(n_bounds,)`` lower simple bounds."""
+        return self.lower[: self.n_bounds]
+
+    @property
+    def u(self) -> NDArray[np.float64]:
+        """``(n_general,)`` upper limits of the general rows."""
+        return self.upper[self.n_bounds :]
+
+    @property
+    def l(self) -> NDArray[np.float64]:  # noqa: E743
+        """``(n_general,)`` lower limits of the general rows (``-inf`` allowed)."""
+        return self.lower[self.n_bounds :]
 
     def row_duals(self, signed: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per-row duals ``y >= 0`` from signed multipliers of the constraints.
@@ -78,6 +111,9 @@ class TwoSidedForm:
         ``signed`` has one entry per constraint (bounds first, then general
         rows), positive when the upper side binds.
         """
+        kernels = compiled()
+        if kernels is not None:
+            return kernels.row_duals(signed, self.constraint, self.side, self.scale)
         if self.constraint.size == 0:
             return np.zeros(0)
         return np.maximum(signed[self.constraint] * self.side, 0.0) / self.scale
@@ -87,7 +123,11 @@ class TwoSidedForm:
 
         When both sides of one constraint are guessed active, the upper wins.
         """
-        status = np.zeros(self.n_bounds + self.n_general, dtype=np.int8)
+        size = self.n_bounds + self.n_general
+        kernels = compiled()
+        if kernels is not None:
+            return kernels.working_set(active, self.constraint, self.side, size)
+        status = np.zeros(size, dtype=np.int8)
         rows = np.flatnonzero(active)
         lower = rows[self.side[rows] < 0]
         upper = rows[self.side[rows] > 0]
@@ -96,125 +136,58 @@ class TwoSidedForm:
         return status
 
 
-@dataclass(frozen=True)
-class RowLayout:
-    """Where each one-sided row goes in the two-sided form; depends on the rows only.
+def to_two_sided(qp: QP) -> TwoSidedForm:
+    """Merge ``qp``'s one-sided inequality rows into bounds and two-sided rows.
 
-    Attributes
-    ----------
-    n_bounds:
-        ``n`` when some row is a simple bound, else 0.
-    bound_rows, bound_columns, bound_coefficients, bound_upper:
-        Simple-bound rows, the variable each limits, its coefficient, and whether
-        it is an upper bound.
-    primary_rows:
-        Rows that become general two-sided rows (their ``h`` is the upper limit).
-    secondary_rows:
-        Negated partners of primary rows (their ``-h`` is the lower limit).
-    secondary_slot:
-        For each secondary row, the index of its primary's general row.
-    constraint, side, scale:
-        As in :class:`TwoSidedForm`.
+    One pass of the compiled kernel over the rows (their simple-bound columns
+    and pairs come with ``qp.rows``), then the general rows are gathered from
+    ``G``; :func:`to_two_sided_numpy` is the reference implementation.
     """
-
-    n_bounds: int
-    bound_rows: NDArray[np.int64]
-    bound_columns: NDArray[np.int64]
-    bound_coefficients: NDArray[np.float64]
-    bound_upper: NDArray[np.bool_]
-    primary_rows: NDArray[np.int64]
-    secondary_rows: NDArray[np.int64]
-    secondary_slot: NDArray[np.int64]
-    constraint: NDArray[np.int64]
-    side: NDArray[np.int64]
-    scale: NDArray[np.float64]
-
-
-def row_layout(rows: RowMetadata, n: int) -> RowLayout:
-    """The :class:`RowLayout` of rows whose ``bound_column`` is known (compiled kernel)."""
-    assert rows.bound_column is not None and rows.bound_coefficient is not None
     kernels = compiled()
     if kernels is None:
-        return row_layout_numpy(rows, n)
-    return RowLayout(*kernels.row_layout(rows.bound_column, rows.bound_coefficient, rows.pair, n))
+        return to_two_sided_numpy(qp)
+    rows = qp.rows
+    column, coefficient = rows.bound_column, rows.bound_coefficient
+    if column is None or coefficient is None:
+        column, coefficient = bound_structure(qp.G)
+    n_bounds, upper, lower, primary, constraint, side, scale = kernels.two_sided(
+        qp.h, column, coefficient, rows.pair, qp.n, np.inf
+    )
+    return TwoSidedForm(upper, lower, qp.G[primary], constraint, side, scale, n_bounds)
 
 
-def row_layout_numpy(rows: RowMetadata, n: int) -> RowLayout:
-    """:func:`row_layout` in NumPy (the reference of the C++ kernel)."""
-    assert rows.bound_column is not None and rows.bound_coefficient is not None
-    m = rows.m
+def to_two_sided_numpy(qp: QP) -> TwoSidedForm:
+    """:func:`to_two_sided` in NumPy (the reference of the C++ kernel)."""
+    m, n, h = qp.m, qp.n, qp.h
+    rows = qp.rows
+    column, coefficient = rows.bound_column, rows.bound_coefficient
+    if column is None or coefficient is None:
+        column, coefficient = bound_structure(qp.G)
+    pair = rows.pair
     index = np.arange(m)
-    column, coefficient, pair = rows.bound_column, rows.bound_coefficient, rows.pair
     is_bound = column >= 0
     paired = ~is_bound & (pair >= 0)
     if paired.any():  # a pair of general rows: both must be general (they are ±the same row)
         paired &= ~is_bound[np.maximum(pair, 0)]
-    primary_rows = np.flatnonzero(~is_bound & (~paired | (index < pair)))
-    secondary_rows = np.flatnonzero(paired & (index > pair))
+    primary = np.flatnonzero(~is_bound & (~paired | (index < pair)))
+    secondary = np.flatnonzero(paired & (index > pair))
     n_bounds = n if is_bound.any() else 0
-    bound_rows = np.flatnonzero(is_bound)
+    size = n_bounds + primary.size
+    upper, lower = np.full(size, np.inf), np.full(size, -np.inf)
     constraint = np.empty(m, dtype=np.int64)
     side = np.ones(m, dtype=np.int64)
     scale = np.ones(m)
-    bound_upper = coefficient[bound_rows] > 0
+    bound_rows = np.flatnonzero(is_bound)
+    a = coefficient[bound_rows]
+    limit = h[bound_rows] / a
     constraint[bound_rows] = column[bound_rows]
-    side[bound_rows] = np.where(bound_upper, 1, -1)
-    scale[bound_rows] = np.abs(coefficient[bound_rows])
-    constraint[primary_rows] = n_bounds + np.arange(primary_rows.size)
-    constraint[secondary_rows] = constraint[pair[secondary_rows]]
-    side[secondary_rows] = -1
-    return RowLayout(
-        n_bounds,
-        bound_rows,
-        column[bound_rows],
-        coefficient[bound_rows],
-        bound_upper,
-        primary_rows,
-        secondary_rows,
-        constraint[secondary_rows] - n_bounds,
-        constraint,
-        side,
-        scale,
-    )
-
-
-#: Layouts of recently seen row metadata (the full QP of a ParametricQP shares its
-#: RowMetadata object across instances, so its layout is computed once).
-_LAYOUTS: dict[int, tuple[RowMetadata, RowLayout]] = {}
-
-
-def _layout(qp: QP) -> RowLayout:
-    rows = qp.rows
-    cached = _LAYOUTS.get(id(rows))
-    if cached is not None and cached[0] is rows:
-        return cached[1]
-    if rows.bound_column is None:
-        rows = rows.with_structure(qp.G)
-    layout = row_layout(rows, qp.n)
-    if len(_LAYOUTS) > 64:
-        _LAYOUTS.clear()
-    _LAYOUTS[id(qp.rows)] = (qp.rows, layout)
-    return layout
-
-
-def to_two_sided(qp: QP) -> TwoSidedForm:
-    """Merge ``qp``'s one-sided inequality rows into bounds and two-sided rows.
-
-    The row layout depends only on ``qp.rows`` (cached per metadata object);
-    per call only the limits are gathered from ``h`` and the general rows from ``G``.
-    """
-    layout = _layout(qp)
-    h = qp.h
-    lb = np.full(layout.n_bounds, -np.inf)
-    ub = np.full(layout.n_bounds, np.inf)
-    if layout.bound_rows.size:
-        limit = h[layout.bound_rows] / layout.bound_coefficients
-        upper = layout.bound_upper
-        ub[layout.bound_columns[upper]] = limit[upper]
-        lb[layout.bound_columns[~upper]] = limit[~upper]
-    u = h[layout.primary_rows]
-    l = np.full(u.size, -np.inf)  # noqa: E741
-    l[layout.secondary_slot] = -h[layout.secondary_rows]
-    return TwoSidedForm(
-        lb, ub, qp.G[layout.primary_rows], l, u, layout.constraint, layout.side, layout.scale
-    )
+    side[bound_rows] = np.where(a > 0, 1, -1)
+    scale[bound_rows] = np.abs(a)
+    upper[column[bound_rows][a > 0]] = limit[a > 0]
+    lower[column[bound_rows][a < 0]] = limit[a < 0]
+    constraint[primary] = n_bounds + np.arange(primary.size)
+    upper[n_bounds:] = h[primary]
+    constraint[secondary] = constraint[pair[secondary]]
+    side[secondary] = -1
+    lower[constraint[secondary]] = -h[secondary]
+    return TwoSidedForm(upper, lower, qp.G[primary], constraint, side, scale, n_bounds)
