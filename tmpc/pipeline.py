@@ -48,7 +48,7 @@ from numpy.typing import ArrayLike, NDArray
 from tmpc.certificate import PROFILES, Certificate, Tolerances, certify
 from tmpc.errors import ConfigError, SolverFailedError
 from tmpc.models.predictor import Predictor
-from tmpc.polish import polish_working_set
+from tmpc.polish import CholeskyKKT, polish_working_set
 from tmpc.qp import QP, ParametricQP
 from tmpc.solvers import Solution, WarmStart, get_adapter
 from tmpc.solvers import solve as solve_qp
@@ -253,6 +253,7 @@ class TransformerMPC:
         self.adapter = get_adapter(config.solver)
         self.tolerances: Tolerances = PROFILES[config.tolerances]
         self._settings = {**self.adapter.default_settings, **config.settings}
+        self._kkt = CholeskyKKT.maybe(qp.P) if config.polish else None
         self._analytic = None
         if config.analytic:
             from tmpc.analytic import AnalyticSolver
@@ -471,7 +472,7 @@ class TransformerMPC:
         start = time.perf_counter()
         slack = qp.h - qp.G @ x
         working = (slack <= LOOSE_ACTIVE * (1.0 + np.abs(qp.h))) | (y > self.tolerances.strong)
-        polished = polish_working_set(qp, working, self.tolerances)
+        polished = polish_working_set(qp, working, self.tolerances, kkt=self._kkt)
         timing.polish += time.perf_counter() - start
         return polished
 
@@ -489,7 +490,7 @@ class TransformerMPC:
             return x, y, y_eq, certificate
         start = time.perf_counter()
         working = certificate.active | (y > self.tolerances.strong)
-        polished = polish_working_set(qp, working, self.tolerances)
+        polished = polish_working_set(qp, working, self.tolerances, kkt=self._kkt)
         timing.polish += time.perf_counter() - start
         return polished if polished is not None else (x, y, y_eq, certificate)
 

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import solve_triangular
 
 from tmpc.certificate import Certificate, Tolerances, certify
 from tmpc.qp import QP
@@ -35,7 +36,7 @@ from tmpc.qp import QP
 if TYPE_CHECKING:
     from tmpc.solvers import Solution
 
-__all__ = ["ambiguous_rows", "kkt_point", "polish", "polish_working_set"]
+__all__ = ["CholeskyKKT", "ambiguous_rows", "kkt_point", "polish", "polish_working_set"]
 
 
 def ambiguous_rows(certificate: Certificate) -> NDArray[np.bool_]:
@@ -88,8 +89,68 @@ def polish(qp: QP, solution: Solution, max_iterations: int = 10) -> Solution | N
     )
 
 
+class CholeskyKKT:
+    r"""KKT points for varying working sets of QPs sharing one positive definite ``P``.
+
+    With ``P = LLᵀ`` factored once, the working rows ``E`` (and ``A``) give
+    ``W = L⁻¹Eᵀ``; the multipliers solve ``WᵀW λ = -(e + Wᵀ L⁻¹ q)`` (a small
+    Cholesky) and ``z = -L⁻ᵀ(L⁻¹q + Wλ)``. Per working set this costs two
+    triangular solves with ``k`` right-hand sides and a ``k × k`` Cholesky, not
+    a factorisation of the whole KKT matrix. Dependent or nearly dependent
+    rows (a small pivot of ``WᵀW``) return ``None``: the caller falls back to
+    :func:`kkt_point`'s least squares.
+
+    Parameters
+    ----------
+    P:
+        ``(n, n)`` positive definite Hessian.
+    """
+
+    def __init__(self, P: NDArray[np.float64]) -> None:
+        self.L = np.linalg.cholesky(P)
+
+    @classmethod
+    def maybe(cls, P: NDArray[np.float64]) -> CholeskyKKT | None:
+        """The factorisation, or ``None`` when ``P`` is only semidefinite."""
+        try:
+            return cls(P)
+        except np.linalg.LinAlgError:
+            return None
+
+    def point(
+        self, qp: QP, rows: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None] | None:
+        """``(z, y, y_eq)`` with ``rows`` (and ``A``) held as equalities, or ``None``."""
+        E, e = qp.G[rows], qp.h[rows]
+        if qp.A is not None:
+            assert qp.b is not None
+            E, e = np.vstack([E, qp.A]), np.concatenate([e, qp.b])
+        g = solve_triangular(self.L, qp.q, lower=True, check_finite=False)
+        multipliers = np.zeros(0)
+        if e.size:
+            W = solve_triangular(self.L, E.T, lower=True, check_finite=False)
+            try:
+                R = np.linalg.cholesky(W.T @ W)
+            except np.linalg.LinAlgError:
+                return None
+            pivots = np.diag(R)
+            if pivots.min() <= 1e-7 * pivots.max():
+                return None
+            inner = solve_triangular(R, -(e + W.T @ g), lower=True, check_finite=False)
+            multipliers = solve_triangular(R.T, inner, check_finite=False)
+            g = g + W @ multipliers
+        z = -solve_triangular(self.L.T, g, check_finite=False)
+        y = np.zeros(qp.m)
+        y[rows] = multipliers[: rows.size]
+        return z, y, (multipliers[rows.size :] if qp.A is not None else None)
+
+
 def polish_working_set(
-    qp: QP, working: NDArray[np.bool_], tol: Tolerances, max_iterations: int = 10
+    qp: QP,
+    working: NDArray[np.bool_],
+    tol: Tolerances,
+    max_iterations: int = 10,
+    kkt: CholeskyKKT | None = None,
 ) -> (
     tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None, Certificate] | None
 ):
@@ -97,11 +158,15 @@ def polish_working_set(
 
     The set is corrected like a primal-dual active-set method (violated rows
     added, the most negative multiplier dropped) until the point certifies at
-    ``tol``; ``None`` when it does not within ``max_iterations``.
+    ``tol``; ``None`` when it does not within ``max_iterations``. ``kkt``
+    (a :class:`CholeskyKKT` of ``qp.P``) makes each KKT solve cheap; without
+    it, or for dependent rows, :func:`kkt_point` solves by least squares.
     """
     working = working.copy()
     for _ in range(max_iterations):
-        z, y, y_eq = kkt_point(qp, np.flatnonzero(working))
+        rows = np.flatnonzero(working)
+        point = kkt.point(qp, rows) if kkt is not None else None
+        z, y, y_eq = point if point is not None else kkt_point(qp, rows)
         certificate = certify(qp, z, y, tol, y_eq=y_eq)
         if certificate.optimal:
             return z, y, y_eq, certificate

@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import subprocess
 import sys
 import time
@@ -183,14 +184,22 @@ def _stage_key(stage: Stage, config: dict[str, Any], keys: dict[str, str]) -> st
     ]
 
 
+#: Environment of the benchmark stages: one BLAS/OpenMP thread from the start (the
+#: benchmarks also pin threads, but a library loaded later would escape the pin).
+SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
 def _run_command(argv: list[str], log: Path) -> None:
     command = [sys.executable, "-m", "tmpc.cli", *argv]
+    env = dict(os.environ)
+    if argv[0] == "bench":
+        env.update(SINGLE_THREAD_ENV)
     print("  $ tmpc " + " ".join(argv), flush=True)
     with log.open("a") as handle:
         handle.write("$ tmpc " + " ".join(argv) + "\n")
         handle.flush()
         result = subprocess.run(
-            command, stdout=handle, stderr=subprocess.STDOUT, check=False, cwd=REPO_ROOT
+            command, stdout=handle, stderr=subprocess.STDOUT, check=False, cwd=REPO_ROOT, env=env
         )
     if result.returncode != 0:
         tail = "\n".join(log.read_text().splitlines()[-25:])

@@ -22,7 +22,15 @@ T = TypeVar("T")
 
 @contextmanager
 def single_thread() -> Iterator[None]:
-    """BLAS and PyTorch limited to one thread inside the block."""
+    """BLAS and PyTorch limited to one thread inside the block.
+
+    threadpoolctl limits only the BLAS libraries already loaded, and SciPy
+    loads its own OpenBLAS when ``scipy.linalg`` is first imported: it is
+    imported here first, or a lazy import inside the timed code would run
+    multi-threaded (on a busy 2-core machine OpenBLAS's spinning threads turn
+    a 20 µs triangular solve into milliseconds).
+    """
+    import scipy.linalg  # noqa: F401  (loads SciPy's BLAS before the limit applies)
     from threadpoolctl import threadpool_limits
 
     torch_threads = None
