@@ -4,7 +4,7 @@ A pure function of ``results/sweep.csv``. Speedups are ratios of means over
 the test instances, as the paper's figures are:
 
 * ``speedup_<method> = mean(full.time) / mean(<method>.time)`` for the
-  end-to-end methods (``full_warm``, ``tmpc``, ``oracle``, ``kkt``), where
+  end-to-end methods (``full_warm``, ``full_hot``, ``tmpc``, ``oracle``, ``kkt``), where
   ``full.time`` includes building the QP for θ, as ``tmpc`` does;
 * ``speedup_tmpc_paper = mean(full.t_solve) / mean(tmpc_paper.time)``: the
   paper's accounting, solver time only on both sides (no QP building, no
@@ -22,7 +22,7 @@ from tmpc import paper
 
 __all__ = ["format_table", "speedup_table"]
 
-END_TO_END = ("full_warm", "tmpc", "oracle", "kkt")
+END_TO_END = ("full_warm", "full_hot", "tmpc", "oracle", "kkt")
 
 
 def speedup_table(sweep: pd.DataFrame) -> pd.DataFrame:

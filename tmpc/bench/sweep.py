@@ -11,6 +11,12 @@ times, keeping the median:
 ``full_warm``
     the same with the backend's own warm start from the predicted z (only
     backends that consume a primal start use it; ``warm_start_used`` says).
+``full_hot``
+    the full QP through the backend's persistent workspace, where it has one
+    (DAQP's ``Model`` with ``P`` factored once, qpOASES' hot start): how an
+    expert runs these solvers inside an MPC loop. Instances are the test split
+    in order, not consecutive MPC steps, so a hot start starts from an
+    unrelated previous answer. Absent for the other backends.
 ``tmpc``
     :meth:`TransformerMPC.solve` end to end: inference + build + reduced solve
     + verification + repair/full.
@@ -54,7 +60,7 @@ from tmpc.provenance import write_run_info
 
 __all__ = ["METHODS", "SweepConfig", "add_arguments", "run", "run_sweep"]
 
-METHODS = ("full", "full_warm", "tmpc", "tmpc_paper", "oracle", "kkt")
+METHODS = ("full", "full_warm", "full_hot", "tmpc", "tmpc_paper", "oracle", "kkt")
 
 
 @dataclass(frozen=True)
@@ -117,6 +123,7 @@ class _Context:
     oracle: Any
     analytic: Any
     fingerprint: str
+    sequence: Any = None
 
 
 def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
@@ -139,6 +146,7 @@ def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
     analytic = TransformerMPC(
         qp, pipeline.predictor, config=PipelineConfig(**{**base.__dict__, "analytic": True})
     )
+    sequence = getattr(pipeline.adapter, "sequence", None)
     return _Context(
         pipeline.robot,
         dataset.theta[test],
@@ -149,6 +157,7 @@ def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
         oracle,
         analytic,
         dataset.fingerprint,
+        sequence(pipeline.settings) if sequence is not None else None,
     )
 
 
@@ -169,7 +178,9 @@ def _record(result: Any, z_star: np.ndarray, objective: float) -> dict[str, Any]
     }
 
 
-def _time_full(ctx: _Context, theta: np.ndarray, warm: Any, repeats: int) -> tuple[float, Any]:
+def _time_full(
+    ctx: _Context, theta: np.ndarray, warm: Any, repeats: int, hot: bool = False
+) -> tuple[float, Any]:
     from tmpc.certificate import certify
 
     adapter = ctx.pipeline.adapter
@@ -179,6 +190,8 @@ def _time_full(ctx: _Context, theta: np.ndarray, warm: Any, repeats: int) -> tup
     def call() -> Any:
         qp = ctx.pipeline.qp.instantiate(theta)
         qp_holder.append(qp)
+        if hot:
+            return ctx.sequence.solve(qp)
         return adapter.solve(qp, warm, settings)
 
     seconds, solution = median_time(call, repeats)
@@ -253,6 +266,9 @@ def _instance_rows(ctx: _Context, i: int, repeats: int) -> list[dict[str, Any]]:
     warm = WarmStart(x=warm_x) if warm_x is not None else None
     seconds, (solution_w, certificate_w) = _time_full(ctx, theta, warm, repeats)
     rows["full_warm"] = _full_row(solution_w, certificate_w, seconds, z_star, objective)
+    if ctx.sequence is not None:
+        seconds, (solution_h, certificate_h) = _time_full(ctx, theta, None, repeats, hot=True)
+        rows["full_hot"] = _full_row(solution_h, certificate_h, seconds, z_star, objective)
     rows["tmpc"] = _pipeline_row(ctx.pipeline, theta, z_star, objective, repeats)
     rows["oracle"] = _pipeline_row(ctx.oracle, theta, z_star, objective, repeats)
     rows["kkt"] = _pipeline_row(ctx.analytic, theta, z_star, objective, repeats)
@@ -366,9 +382,9 @@ def run(args: argparse.Namespace) -> int:
     print(format_table(pd.read_csv(args.out / "speedups.csv")))
     uncertified = ~sweep["certified"].astype(bool)
     accelerated = int((uncertified & sweep["method"].isin(["tmpc", "oracle", "kkt"])).sum())
-    plain = int((uncertified & sweep["method"].isin(["full", "full_warm"])).sum())
+    plain = int((uncertified & sweep["method"].isin(["full", "full_warm", "full_hot"])).sum())
     print(
         f"uncertified answers of TransformerMPC (tmpc, oracle, kkt): {accelerated}; "
-        f"failures of the plain solvers (full, full_warm): {plain}"
+        f"failures of the plain solvers (full, full_warm, full_hot): {plain}"
     )
     return 0

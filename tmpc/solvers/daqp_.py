@@ -127,3 +127,83 @@ class DaqpAdapter(SolverAdapter):
             warm_start_used=use_working_set,
             raw_status=int(exitflag),
         )
+
+    @staticmethod
+    def sequence(settings: dict[str, Any] | None = None) -> DaqpSequence:
+        """A persistent DAQP workspace for QPs that share ``P``, ``G`` and ``A``."""
+        return DaqpSequence(settings)
+
+
+class DaqpSequence:
+    """DAQP over QPs sharing ``P``, ``G`` and ``A``: one workspace, ``P`` factored once.
+
+    This is how DAQP is meant to run inside an MPC loop (``daqp.Model``: set
+    up once, then ``update`` the vectors and solve). The first :meth:`solve`,
+    and any solve whose matrices or row structure differ from the previous
+    QP's (compared by identity: the QPs of one :class:`~tmpc.qp.ParametricQP`
+    share them), runs ``setup``; every other solve only updates ``q``, the
+    limits and, with a working-set guess, ``sense`` — otherwise DAQP starts
+    from the previous working set. Answers are raw, like
+    :meth:`DaqpAdapter.solve`. Not thread-safe: one sequence per thread.
+
+    Parameters
+    ----------
+    settings:
+        DAQP settings (the adapter's defaults when omitted).
+    """
+
+    def __init__(self, settings: dict[str, Any] | None = None) -> None:
+        self.settings = {**DaqpAdapter.default_settings, **(settings or {})}
+        self._model: Any = None
+        self._matrices: tuple[Any, ...] | None = None
+
+    def _same(self, qp: QP) -> bool:
+        if self._matrices is None:
+            return False
+        P, G, A, m = self._matrices
+        return qp.P is P and qp.G is G and qp.A is A and qp.m == m
+
+    def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution:
+        """Update and solve when the matrices match the previous QP's, otherwise set up."""
+        import daqp
+
+        start = time.perf_counter()
+        form = to_two_sided(qp)
+        A, bupper, blower, sense = daqp_arrays(qp, form)
+        use_working_set = warm_start is not None and warm_start.active is not None
+        if use_working_set:
+            assert warm_start is not None and warm_start.active is not None
+            sense = working_set_sense(form, sense, warm_start.active)
+        if self._same(qp):
+            ok = (
+                self._model.update(
+                    f=qp.q, bupper=bupper, blower=blower, sense=sense if use_working_set else None
+                )
+                >= 0
+            )
+        else:
+            self._model = daqp.Model()
+            ok = self._model.setup(qp.P, qp.q, A, bupper, blower, sense)[0] >= 0
+            self._model.settings = {**self._model.settings, **self.settings}
+            self._matrices = (qp.P, qp.G, qp.A, qp.m)
+        setup_time = time.perf_counter() - start
+        start = time.perf_counter()
+        x, _, exitflag, info = self._model.solve() if ok else (None, 0, 0, {})
+        solve_time = time.perf_counter() - start
+        status = _STATUS.get(int(exitflag), STATUS_FAILED)
+        if status != STATUS_OPTIMAL:
+            self._matrices = None
+        optimal = status == STATUS_OPTIMAL
+        lam = np.asarray(info.get("lam", np.zeros(bupper.size)), dtype=float)
+        return Solution(
+            x=np.asarray(x, dtype=float) if optimal else None,
+            y=form.row_duals(lam) if optimal else None,
+            y_eq=lam[lam.size - qp.p :].copy() if optimal and qp.p else None,
+            status=status,
+            solver="daqp",
+            iterations=int(info.get("iterations", -1)),
+            setup_time=setup_time,
+            solve_time=solve_time,
+            warm_start_used=use_working_set,
+            raw_status=int(exitflag),
+        )
