@@ -146,6 +146,7 @@ def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
     analytic = TransformerMPC(
         qp, pipeline.predictor, config=PipelineConfig(**{**base.__dict__, "analytic": True})
     )
+    analytic.warm_analytic(_frequent_sets(dataset.active[dataset.split(config.split_seed).train]))
     sequence = getattr(pipeline.adapter, "sequence", None)
     return _Context(
         pipeline.robot,
@@ -159,6 +160,13 @@ def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
         dataset.fingerprint,
         sequence(pipeline.settings) if sequence is not None else None,
     )
+
+
+def _frequent_sets(active: np.ndarray, count: int = 256) -> list[np.ndarray]:
+    """The ``count`` most frequent active sets of the training split (the analytic path's
+    solution maps are precomputed for them, as MLOPT does with its strategies)."""
+    sets, counts = np.unique(active, axis=0, return_counts=True)
+    return list(sets[np.argsort(-counts, kind="stable")[:count]])
 
 
 def _record(result: Any, z_star: np.ndarray, objective: float) -> dict[str, Any]:
