@@ -21,7 +21,8 @@ torch = pytest.importorskip("torch")
 
 BACKENDS = ["numpy", pytest.param("compiled", marks=pytest.mark.skipif(
     not compiled_available(), reason="extension tmpc.models._forward not built"))]  # fmt: skip
-SMALL = TransformerConfig(d_model=16, n_heads=2, n_layers=1, d_feedforward=32)
+SMALL = TransformerConfig(d_model=16, n_heads=2, n_layers=1, d_feedforward=32, dropout=0.0)
+SMALL_C = replace(SMALL, linear_skip=True, coupling=True)
 FAST = TrainConfig(epochs=12, batch_size=64, patience=12)
 
 
@@ -34,9 +35,9 @@ def data() -> TrainingData:
 @pytest.fixture(scope="module")
 def config() -> ModelsConfig:
     return ModelsConfig(
-        classifier=SMALL,
+        classifier=SMALL_C,
         classifier_training=FAST,
-        warm_start=SMALL,
+        warm_start=replace(SMALL, linear_skip=True),
         warm_start_training=TrainConfig(epochs=12, batch_size=64, patience=12),
     )
 
@@ -58,9 +59,7 @@ def test_training_lowers_the_loss(models: Path, data: TrainingData) -> None:
         history = _meta(models / name)["history"]
         assert history["train_loss"][-1] < history["train_loss"][0]
         assert min(history["validation_loss"]) < history["validation_loss"][0]
-    deep_only = ModelsConfig(
-        classifier=replace(SMALL, linear_skip=False), classifier_training=FAST
-    )
+    deep_only = ModelsConfig(classifier=replace(SMALL, linear_skip=False), classifier_training=FAST)
     history = train_model("transformer", data, deep_only, device="cpu", progress=False)
     assert history["history"]["train_loss"][-1] < 0.5 * history["history"]["train_loss"][0]
 
@@ -120,7 +119,7 @@ def test_checkpoint_round_trip(models: Path, data: TrainingData) -> None:
 
 
 def test_training_is_deterministic(data: TrainingData, config: ModelsConfig) -> None:
-    short = ModelsConfig(classifier=SMALL, classifier_training=TrainConfig(epochs=3, patience=3))
+    short = ModelsConfig(classifier=SMALL_C, classifier_training=TrainConfig(epochs=3, patience=3))
     runs = [
         train_model("transformer", data, short, seed=s, device="cpu", progress=False)
         for s in (5, 5, 6)
@@ -146,6 +145,8 @@ def test_bad_theta_is_rejected(models: Path, model: str) -> None:
             predictor.predict_batch(np.atleast_2d(bad) if bad.ndim < 3 else bad)
     with pytest.raises(InvalidParameterError, match=r"predict_batch|one θ"):
         predictor.predict(np.zeros((2, d)))
+    with pytest.raises(InvalidParameterError, match="not numeric"):
+        predictor.predict(["a"] * d)
 
 
 def test_checkpoint_of_another_robot_is_rejected(models: Path) -> None:

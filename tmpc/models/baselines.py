@@ -14,7 +14,7 @@ outputs of
 name      estimator                                           multi-label
 ========  ==================================================  =========================
 ``mlp``   ``MLPClassifier`` (ReLU, Adam, early stopping)        native (sigmoid outputs)
-``rf``    ``RandomForestClassifier`` (200 trees)                native multi-output
+``rf``    ``RandomForestClassifier`` (100 trees)                native multi-output
 ``gb``    ``HistGradientBoostingClassifier`` (early stopping)   ``MultiOutputClassifier``
 ``svm``   ``SVC`` (RBF kernel), score ``σ(decision)``           ``MultiOutputClassifier``
 ``lr``    ``LogisticRegression`` (L2, lbfgs)                    ``MultiOutputClassifier``
@@ -92,7 +92,7 @@ def _estimator(name: str, params: dict[str, Any], seed: int, jobs: int) -> Any:
             max_iter=300, early_stopping=True, n_iter_no_change=15, random_state=seed, **params
         )
     if name == "rf":
-        return RandomForestClassifier(n_estimators=200, n_jobs=jobs, random_state=seed, **params)
+        return RandomForestClassifier(n_estimators=100, n_jobs=jobs, random_state=seed, **params)
     if name == "gb":
         single = HistGradientBoostingClassifier(
             max_iter=200, early_stopping=True, n_iter_no_change=10, random_state=seed, **params

@@ -175,7 +175,10 @@ class TransformerPredictor(Predictor):
         return self._w is not None
 
     def predict(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray | None]:
-        out = self._fast(theta)
+        try:
+            out = self._fast(theta)
+        except (TypeError, ValueError):  # not convertible to a float array
+            out = None
         if out is None:
             self._raise_for(theta)
         return out
@@ -204,11 +207,10 @@ class BaselinePredictor(Predictor):
         self.threshold = float(threshold)
 
     def predict(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray | None]:
-        x = np.asarray(theta, dtype=float)
-        if x.shape != (self.n_params,):
-            self.spec.check_theta(x, self.name)
+        x = self.spec.check_theta(theta, self.name)
+        if np.ndim(theta) != 1:
             raise InvalidParameterError(f"{self.name}: predict takes one θ of shape (d,)")
-        return self.predict_batch(x[None])[0][0], None
+        return self.fitted.scores(self.scaler.transform(x))[0], None
 
     def predict_batch(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray | None]:
         x = self.spec.check_theta(theta, self.name)

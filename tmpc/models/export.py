@@ -13,7 +13,9 @@ neighbour, so that the deployed forward does the least work:
 * for the ``"rows"`` head the θ-independent row queries into one
   ``(H, m, d_h)`` constant;
 * the unconstrained skip ``g ⊙ f̃(x)`` and the linear skip ``W x + c``
-  into one affine map of raw θ (``skip_weight``, ``skip_bias``).
+  into one affine map of raw θ (``skip_weight``, ``skip_bias``); with the
+  coupling layer the linear skip alone is also kept (``linear_weight``,
+  ``linear_bias``) for ``coupling_weight @ relu(ℓ)``.
 
 The result is a flat ``dict`` of arrays (``deployed.npz`` in a checkpoint)
 read by :class:`NumpyForward` (this module) and by the compiled kernel
@@ -100,9 +102,12 @@ def export_weights(
     n_out = spec.n_rows if output_scaler is None else spec.n_decision
     if config.unconstrained_skip or config.linear_skip:
         arrays.update(_export_skip(model, theta_scaler, output_scaler, n_out))
+    if config.coupling:
+        arrays.update(_export_coupling(model, theta_scaler))
     arrays["dims"] = np.array(
         [spec.n_params, T, spec.token_width, d, H, config.d_feedforward, config.n_layers,
-         n_out, head, output, int(config.unconstrained_skip or config.linear_skip)],
+         n_out, head, output, int(config.unconstrained_skip or config.linear_skip),
+         int(config.coupling)],
         dtype=np.float64,
     )  # fmt: skip
     return {name: np.ascontiguousarray(value) for name, value in arrays.items()}
@@ -123,6 +128,16 @@ def _export_skip(
     if output_scaler is not None:
         weight, bias = weight * output_scaler.scale[:, None], bias * output_scaler.scale
     return {"skip_weight": weight.T.copy(), "skip_bias": bias}
+
+
+def _export_coupling(model: Any, theta_scaler: Standardizer) -> dict[str, FloatArray]:
+    """``C relu(ℓ)``, ``ℓ = θ @ linear_weight + linear_bias`` (the linear skip on raw θ)."""
+    W, c = _np(model.linear.weight), _np(model.linear.bias)
+    return {
+        "linear_weight": (W / theta_scaler.scale).T.copy(),
+        "linear_bias": c - W @ (theta_scaler.mean / theta_scaler.scale),
+        "coupling_weight": _np(model.coupling.weight).T.copy(),  # (in, out)
+    }
 
 
 def _export_rows_head(
@@ -172,7 +187,7 @@ class NumpyForward:
         self.w = {k: np.asarray(v, dtype=np.float64) for k, v in weights.items()}
         dims = self.w["dims"].astype(int)
         self.n_params, self.T, _, self.d, self.H, _, self.n_layers = dims[:7]
-        self.n_out, self.head, self.output, self.skip = dims[7:]
+        self.n_out, self.head, self.output, self.skip, self.coupling = dims[7:]
         self.index = self.w["token_index"].astype(np.int64)
 
     def __call__(self, theta: FloatArray) -> FloatArray:
@@ -194,6 +209,9 @@ class NumpyForward:
             out = encoded.reshape(k, T * d) @ w["head_weight"] + w["head_bias"]
         if self.skip:
             out = out + theta @ w["skip_weight"] + w["skip_bias"]
+        if self.coupling:
+            linear = theta @ w["linear_weight"] + w["linear_bias"]
+            out = out + np.maximum(linear, 0.0) @ w["coupling_weight"]
         if self.output == OUTPUT_SIGMOID:
             return 1.0 / (1.0 + np.exp(-out))
         return out

@@ -165,7 +165,12 @@ class ProblemSpec:
 
     def check_theta(self, theta: ArrayLike, who: str = "model") -> FloatArray:
         """θ as a finite ``(k, d)`` array, or :class:`InvalidParameterError`."""
-        array = np.asarray(theta, dtype=float)
+        try:
+            array = np.asarray(theta, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise InvalidParameterError(
+                f"{who} ({self.robot}): θ is not numeric: {error}"
+            ) from error
         if array.ndim not in (1, 2) or array.shape[-1] != self.n_params:
             raise InvalidParameterError(
                 f"{who} ({self.robot}): θ has shape {array.shape}, expected "

@@ -58,7 +58,11 @@ class TrainConfig:
         ``"bce"`` (weighted binary cross-entropy) or ``"mse"`` (the paper's);
         Π^c only.
     positive_weight:
-        Weight of an active row's term in the BCE loss (``>= 1``).
+        Weight of an active row's term in the BCE loss (``>= 1``). The default
+        1 is measured: on the default datasets a weight of 4 lowered the exact
+        accuracy at threshold 0.5 (Crazyflie 38.6 → 31.4 %, Atlas 84.4 →
+        82.4 %) without a better reduction at the coverage threshold (which is
+        what secures coverage).
     threads:
         CPU threads of PyTorch during training.
     prefit_iterations:
@@ -68,14 +72,14 @@ class TrainConfig:
         the active set are sharp, a weak penalty fits them best).
     """
 
-    epochs: int = 400
+    epochs: int = 500
     batch_size: int = 256
     learning_rate: float = 2e-3
     weight_decay: float = 1e-4
     patience: int = 40
     selection: Literal["loss", "exact"] = "loss"
     loss: Literal["bce", "mse"] = "bce"
-    positive_weight: float = 4.0
+    positive_weight: float = 1.0
     threads: int = 1
     prefit_iterations: int = 1000
     prefit_l2: float = 1e-9

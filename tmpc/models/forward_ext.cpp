@@ -179,12 +179,12 @@ struct Layer {
 class Forward {
  public:
   explicit Forward(const py::dict& w) {
-    Vec dims = take(w, "dims", 11);
+    Vec dims = take(w, "dims", 12);
     D_ = static_cast<int>(dims[0]), T_ = static_cast<int>(dims[1]), L_ = static_cast<int>(dims[2]);
     d_ = static_cast<int>(dims[3]), H_ = static_cast<int>(dims[4]), F_ = static_cast<int>(dims[5]);
     NL_ = static_cast<int>(dims[6]), out_ = static_cast<int>(dims[7]);
     head_ = static_cast<int>(dims[8]), output_ = static_cast<int>(dims[9]);
-    skip_ = dims[10] != 0.0;
+    skip_ = dims[10] != 0.0, coupling_ = dims[11] != 0.0;
     if (D_ <= 0 || T_ <= 0 || L_ <= 0 || d_ <= 0 || H_ <= 0 || d_ % H_ || F_ <= 0 || out_ <= 0)
       throw std::invalid_argument("inconsistent dims in the deployed weights");
     const size_t d = d_, T = T_, F = F_;
@@ -216,11 +216,17 @@ class Forward {
       skip_w_ = take(w, "skip_weight", static_cast<size_t>(D_) * m);
       skip_b_ = take(w, "skip_bias", m);
     }
+    if (coupling_) {
+      lin_w_ = take(w, "linear_weight", static_cast<size_t>(D_) * m);
+      lin_b_ = take(w, "linear_bias", m);
+      coupling_w_ = take(w, "coupling_weight", m * m);
+      zeros_.assign(m, 0.0);
+    }
     const size_t rows = head_ == kHeadRows ? (m > T ? m : T) : T;
     x_.resize(rows * d), xn_.resize(rows * d), ctx_.resize(rows * d);
     tmp_.resize(rows * d > m ? rows * d : m);
     qkv_.resize(T * 3 * d), hid_.resize(rows * F), padded_.resize(D_ + 1);
-    scores_.resize(rows * T), kt_.resize(T * d);
+    scores_.resize(rows * T), kt_.resize(T * d), hid2_.resize(m);
   }
 
   int n_params() const { return D_; }
@@ -268,6 +274,12 @@ class Forward {
       affine(padded_.data(), 1, D_, skip_w_.data(), skip_b_.data(), out_, tmp_.data());
       for (int i = 0; i < out_; ++i) out[i] += tmp_[i];
     }
+    if (coupling_) {  // out += C relu(linear(θ))
+      affine(padded_.data(), 1, D_, lin_w_.data(), lin_b_.data(), out_, hid2_.data());
+      for (int i = 0; i < out_; ++i) hid2_[i] = hid2_[i] > 0 ? hid2_[i] : 0.0;
+      affine(hid2_.data(), 1, out_, coupling_w_.data(), zeros_.data(), out_, tmp_.data());
+      for (int i = 0; i < out_; ++i) out[i] += tmp_[i];
+    }
     if (output_ == kOutputSigmoid) sigmoid(out, tmp_.data(), out_);
     return true;
   }
@@ -292,8 +304,8 @@ class Forward {
   }
 
   int D_, T_, L_, d_, H_, F_, NL_, out_, head_, output_;
-  bool skip_ = false;
-  Vec skip_w_, skip_b_;
+  bool skip_ = false, coupling_ = false;
+  Vec skip_w_, skip_b_, lin_w_, lin_b_, coupling_w_, zeros_, hid2_;
   std::vector<int> index_;
   Vec embed_w_, embed_b_, head_w_, head_b_;
   Vec rq_, rkv_w_, rkv_b_, rbase_, rout_w_, rout_b_, rff1_w_, rff1_b_, rff2_w_, rff2_b_;

@@ -24,7 +24,7 @@ from typing import Any
 
 from tmpc.config import apply_overrides, from_dict, load_yaml, to_dict
 from tmpc.errors import ConfigError
-from tmpc.models.trainers import MODELS, ModelsConfig, default_config
+from tmpc.models.trainers import MODELS, ModelsConfig, default_config, merge_fields
 
 __all__ = ["add_arguments", "load_config", "run", "train_robot"]
 
@@ -51,16 +51,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def _merge(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
-    merged = dict(base)
-    for key, value in update.items():
-        if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key] = _merge(merged[key], value)
-        else:
-            merged[key] = value
-    return merged
-
-
 def load_config(
     path: Path | None, epochs: int | None = None, robot: str | None = None
 ) -> ModelsConfig:
@@ -71,7 +61,7 @@ def load_config(
     """
     values = to_dict(default_config(robot))
     if path is not None:
-        values = _merge(values, load_yaml(path))
+        values = merge_fields(values, load_yaml(path))
     config = from_dict(ModelsConfig, values)
     if epochs is not None:
         if epochs <= 0:

@@ -40,6 +40,7 @@ __all__ = [
     "TrainingData",
     "accuracy_rows",
     "default_config",
+    "merge_fields",
     "train_model",
 ]
 
@@ -49,8 +50,8 @@ THRESHOLD_KINDS = ("0.5", "coverage")
 PARTS = ("train", "validation", "test")
 
 
-def _warm_start_training() -> TrainConfig:
-    return TrainConfig(positive_weight=1.0)
+def _warm_start() -> TransformerConfig:
+    return TransformerConfig(dropout=0.0, linear_skip=True)
 
 
 @dataclass(frozen=True)
@@ -77,8 +78,8 @@ class ModelsConfig:
 
     classifier: TransformerConfig = field(default_factory=TransformerConfig)
     classifier_training: TrainConfig = field(default_factory=TrainConfig)
-    warm_start: TransformerConfig = field(default_factory=TransformerConfig)
-    warm_start_training: TrainConfig = field(default_factory=_warm_start_training)
+    warm_start: TransformerConfig = field(default_factory=_warm_start)
+    warm_start_training: TrainConfig = field(default_factory=TrainConfig)
     baselines: BaselineConfig = field(default_factory=BaselineConfig)
     target_coverage: float = 0.995
     split_seed: int = 0
@@ -88,17 +89,47 @@ class ModelsConfig:
             raise ConfigError(f"target_coverage must be in (0, 1], got {self.target_coverage}")
 
 
+_SMALL = {"d_model": 16, "n_heads": 2, "d_feedforward": 32}
+
 #: Per-robot changes to :class:`ModelsConfig`'s defaults (fields as in the YAML file),
-#: measured on the default datasets (``tmpc data``, 20 000 instances, seed 0); see
-#: :func:`default_config`.
-ROBOT_DEFAULTS: dict[str, dict[str, Any]] = {}
+#: chosen on the *validation* split of the default datasets (``tmpc data``, 20 000
+#: instances, seed 0); test-split exact accuracy at threshold 0.5 quoted for reference:
+#:
+#: * Crazyflie (m = 320, 5 tokens): the defaults, d = 32 with dropout 0.1 (41.1 %;
+#:   without dropout 38.6 %, d = 64 33.8 %, with the linear skip 33.8 %).
+#: * Upkie (m = 100, 5 scalar tokens): d = 16 without dropout (90.9 % after 486
+#:   epochs; d = 32 89.3 %), 3× cheaper at inference.
+#: * Atlas (m = 116, 29 joint tokens): d = 16, linear skip pre-fitted by logistic
+#:   regression, coupling layer, learning rate 5e-4 (93.8 %; d = 32 without the
+#:   skip 84.4 %, logistic regression alone 92.8 %): most of its active set is
+#:   linear in θ, and the bigger encoder over-fits within a few epochs.
+ROBOT_DEFAULTS: dict[str, dict[str, Any]] = {
+    "upkie": {"classifier": {**_SMALL, "dropout": 0.0}, "warm_start": _SMALL},
+    "atlas": {
+        "classifier": {**_SMALL, "dropout": 0.0, "linear_skip": True, "coupling": True},
+        "classifier_training": {"learning_rate": 5e-4},
+        "warm_start": _SMALL,
+    },
+}
+
+
+def merge_fields(base: dict[str, Any], update: dict[str, Any]) -> dict[str, Any]:
+    """``base`` updated by ``update``, nested mappings merged key by key."""
+    merged = dict(base)
+    for key, value in update.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = merge_fields(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
 
 
 def default_config(robot: str | None = None) -> ModelsConfig:
     """:class:`ModelsConfig` with the changes of :data:`ROBOT_DEFAULTS` for ``robot``."""
     from tmpc.config import from_dict
 
-    return from_dict(ModelsConfig, ROBOT_DEFAULTS.get(robot or "", {}))
+    values = merge_fields(to_dict(ModelsConfig()), ROBOT_DEFAULTS.get(robot or "", {}))
+    return from_dict(ModelsConfig, values)
 
 
 @dataclass(frozen=True, eq=False)

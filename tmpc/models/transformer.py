@@ -48,7 +48,7 @@ learns the correction). Being affine in θ it adds no information a linear
 model of θ could not compute; it is a prior on *where* to look, worth
 ``m`` (or ``n``) parameters.
 
-With ``linear_skip`` (default) the outputs also get a learned affine map
+With ``linear_skip`` the outputs also get a learned affine map
 ``W x + c`` of standardised θ: a "wide and deep" output. The trainer first
 fits it alone (logistic regression for Π^c, least squares for Π^w, with the
 head's last layer initialised at zero so that the model *is* that linear
@@ -56,7 +56,13 @@ model), then trains everything: the encoder learns the nonlinear remainder,
 and early stopping on the validation loss never returns a model worse than
 the linear one. (For Atlas most of the active set is linear in θ: logistic
 regression alone reaches 92 % exact accuracy.) The affine map subsumes the
-unconstrained skip, which is off by default.
+unconstrained skip. With ``coupling`` the outputs also get ``C relu(ℓ)``,
+``ℓ`` the linear skip's output and ``C`` a learned ``m × m`` matrix (zero at
+start): rows the linear model finds violated shift the others, as one step
+of a dual (Jacobi) iteration would.
+
+Which options each robot uses by default, and why, is in
+:data:`tmpc.models.trainers.ROBOT_DEFAULTS`.
 """
 
 from __future__ import annotations
@@ -98,16 +104,21 @@ class TransformerConfig:
         solution (Π^w) to the outputs (see the module docstring).
     linear_skip:
         Add a learned affine map of θ to the outputs (see the module docstring).
+    coupling:
+        With ``linear_skip``: add ``C relu(ℓ)`` (``ℓ`` the linear skip's output,
+        ``C`` a learned ``m × m`` matrix, zero at start) to the outputs (see
+        the module docstring).
     """
 
     d_model: int = 32
     n_heads: int = 4
     n_layers: int = 2
     d_feedforward: int = 64
-    dropout: float = 0.0
+    dropout: float = 0.1
     head: Literal["flatten", "rows"] = "flatten"
     unconstrained_skip: bool = False
-    linear_skip: bool = True
+    linear_skip: bool = False
+    coupling: bool = False
 
     def __post_init__(self) -> None:
         if min(self.d_model, self.n_heads, self.n_layers, self.d_feedforward) <= 0:
@@ -117,6 +128,8 @@ class TransformerConfig:
                 f"TransformerConfig: d_model={self.d_model} is not a multiple of "
                 f"n_heads={self.n_heads}"
             )
+        if self.coupling and not self.linear_skip:
+            raise ConfigError("TransformerConfig.coupling needs linear_skip")
         if not 0.0 <= self.dropout < 1.0:
             raise ConfigError(f"TransformerConfig.dropout must be in [0, 1), got {self.dropout}")
 
@@ -271,6 +284,9 @@ class TokenTransformer(nn.Module):
             self.linear = nn.Linear(spec.n_params, n_outputs)
             nn.init.zeros_(self.linear.weight)
             nn.init.zeros_(self.linear.bias)
+            if config.coupling:
+                self.coupling = nn.Linear(n_outputs, n_outputs, bias=False)
+                nn.init.zeros_(self.coupling.weight)
             last = cast(nn.Linear, self.head.ff2 if config.head == "rows" else self.head)
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
@@ -288,5 +304,8 @@ class TokenTransformer(nn.Module):
         if self.config.unconstrained_skip:
             out = out + self.skip_gain * (theta @ self.skip_matrix.T + self.skip_offset)
         if self.config.linear_skip:
-            out = out + self.linear(theta)
+            linear = self.linear(theta)
+            out = out + linear
+            if self.config.coupling:
+                out = out + self.coupling(torch.relu(linear))
         return out
