@@ -205,6 +205,28 @@ def _validate(
     return total / n, exact / n if classification else float("nan")
 
 
+def _epoch(
+    model: nn.Module,
+    loss: LossFn,
+    optimizer: torch.optim.Optimizer,
+    x: torch.Tensor,
+    y: torch.Tensor,
+    order: torch.Tensor,
+    batch_size: int,
+) -> float:
+    """One pass over ``(x, y)`` in ``order``; the mean training loss."""
+    model.train()
+    total = 0.0
+    for first in range(0, x.shape[0], batch_size):
+        batch = order[first : first + batch_size]
+        optimizer.zero_grad(set_to_none=True)
+        value = loss(model(x[batch]), y[batch])
+        value.backward()
+        optimizer.step()
+        total += float(value.detach()) * batch.numel()
+    return total / x.shape[0]
+
+
 def _score(config: TrainConfig, loss: float, exact: float) -> tuple[float, float]:
     """Smaller is better: the validation loss, or minus the exact accuracy then the loss."""
     return (-exact, loss) if config.selection == "exact" else (loss, 0.0)
@@ -253,18 +275,9 @@ def fit(
         best = (initial, copy.deepcopy(model.state_dict()))
         bar = tqdm(range(config.epochs), desc=label, disable=not progress, leave=False)
         for epoch in bar:
-            model.train()
             order = torch.randperm(x.shape[0], generator=generator).to(where)
-            total = 0.0
-            for first in range(0, x.shape[0], config.batch_size):
-                batch = order[first : first + config.batch_size]
-                optimizer.zero_grad(set_to_none=True)
-                value = loss(model(x[batch]), y[batch])
-                value.backward()
-                optimizer.step()
-                total += float(value.detach()) * batch.numel()
+            result.train_loss.append(_epoch(model, loss, optimizer, x, y, order, config.batch_size))
             schedule.step()
-            result.train_loss.append(total / x.shape[0])
             value_loss, value_exact = _validate(model, loss, xv, yv, classification)
             result.validation_loss.append(value_loss)
             result.validation_exact.append(value_exact)

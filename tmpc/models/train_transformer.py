@@ -9,6 +9,7 @@ for the model the pipeline runs, not only for its PyTorch original.
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -36,42 +37,14 @@ def train_transformer(
     progress: bool,
 ) -> tuple[dict[str, Any], list[str]]:
     """Train Π^c or Π^w; returns ``(model.json content, files written)``."""
-    import torch
-
-    from tmpc.models.fit import fit, make_loss, prefit_linear
-    from tmpc.models.trainers import classifier_metrics
-    from tmpc.models.transformer import TokenTransformer
+    from tmpc.models.fit import fit
 
     classifier = name == "transformer"
     arch = config.classifier if classifier else config.warm_start
     training = config.classifier_training if classifier else config.warm_start_training
-    ds, split = data.dataset, data.split
-    z_map, slack_map = unconstrained_maps(data.qp)
-    output_scaler = None if classifier else Standardizer.fit(ds.z[split.train])
-    if classifier:
-        targets = ds.active.astype(np.float64)
-        loss = make_loss(training.loss, training.positive_weight)
-    else:
-        assert output_scaler is not None
-        targets = output_scaler.transform(ds.z)
-        loss = make_loss("regression")
-    skip = None
-    if arch.unconstrained_skip:
-        skip = standardized_map(
-            slack_map if classifier else z_map, data.theta_scaler, ds.theta[split.train]
-        )
-    torch.manual_seed(seed)
-    n_outputs = data.spec.n_rows if classifier else data.spec.n_decision
-    model = TokenTransformer(data.spec, arch, n_outputs, skip)
-    if arch.linear_skip:
-        prefit_linear(
-            model.linear,
-            data.x("train"),
-            targets[split.train],
-            classifier,
-            training.prefit_iterations,
-            training.prefit_l2,
-        )
+    split = data.split
+    start = time.perf_counter()
+    model, loss, targets, output_scaler = _build(data, arch, training, classifier, seed)
     result = fit(
         model,
         loss,
@@ -84,15 +57,14 @@ def train_transformer(
         label=f"{data.spec.robot} {name}",
         classification=classifier,
     )
+    seconds = time.perf_counter() - start
     weights = export_weights(model, data.spec, data.theta_scaler, output_scaler)
-    forward = NumpyForward(weights)
-    outputs = {part: forward(ds.theta[getattr(split, part)]) for part in ("validation", "test")}
     meta: dict[str, Any] = {
         "kind": name,
         "model_config": to_dict(arch),
         "train_config": to_dict(training),
         "parameters": int(sum(p.numel() for p in model.parameters())),
-        "training_seconds": result.seconds,
+        "training_seconds": seconds,
         "device": result.device,
         "history": {
             "train_loss": result.train_loss,
@@ -100,27 +72,85 @@ def train_transformer(
             "validation_exact": result.validation_exact,
             "best_epoch": result.best_epoch,
         },
+        **_evaluate(data, NumpyForward(weights), classifier, config.target_coverage),
     }
-    if classifier:
-        tau, metrics = classifier_metrics(data, outputs, config.target_coverage)
-        meta.update(threshold=tau, target_coverage=config.target_coverage, metrics=metrics)
-    else:
-        meta["metrics"] = {
-            part: warm_start_metrics(
-                outputs[part],
-                ds.z[getattr(split, part)],
-                data.qp.G,
-                data.qp.linear_terms(ds.theta[getattr(split, part)])[1],
-            )
-            for part in ("validation", "test")
-        }
-    files: list[str] = []
-    if folder is not None:
-        torch.save(model.state_dict(), folder / "weights.pt")
-        save_arrays(folder / "deployed.npz", dict(weights))
-        scalers = data.theta_scaler.to_arrays("theta")
-        if output_scaler is not None:
-            scalers.update(output_scaler.to_arrays("z"))
-        save_arrays(folder / "scalers.npz", dict(scalers))
-        files = ["weights.pt", "deployed.npz", "scalers.npz"]
+    files = [] if folder is None else _save(folder, model, weights, data, output_scaler)
     return meta, files
+
+
+def _build(
+    data: TrainingData, arch: Any, training: Any, classifier: bool, seed: int
+) -> tuple[Any, Any, np.ndarray, Standardizer | None]:
+    """``(model, loss, targets for every instance, z scaler)``, the linear skip pre-fitted."""
+    import torch
+
+    from tmpc.models.fit import make_loss, prefit_linear
+    from tmpc.models.transformer import TokenTransformer
+
+    ds, split = data.dataset, data.split
+    output_scaler = None if classifier else Standardizer.fit(ds.z[split.train])
+    if output_scaler is None:
+        targets = ds.active.astype(np.float64)
+        loss = make_loss(training.loss, training.positive_weight)
+    else:
+        targets = output_scaler.transform(ds.z)
+        loss = make_loss("regression")
+    skip = None
+    if arch.unconstrained_skip:
+        z_map, slack_map = unconstrained_maps(data.qp)
+        raw = slack_map if classifier else z_map
+        skip = standardized_map(raw, data.theta_scaler, ds.theta[split.train])
+    torch.manual_seed(seed)
+    n_outputs = data.spec.n_rows if classifier else data.spec.n_decision
+    model = TokenTransformer(data.spec, arch, n_outputs, skip)
+    if arch.linear_skip:
+        prefit_linear(
+            model.linear,
+            data.x("train"),
+            targets[split.train],
+            classifier,
+            training.prefit_iterations,
+            training.prefit_l2,
+        )
+    return model, loss, targets, output_scaler
+
+
+def _evaluate(
+    data: TrainingData, forward: NumpyForward, classifier: bool, target_coverage: float
+) -> dict[str, Any]:
+    """Validation and test metrics of the deployed forward (and Π^c's threshold)."""
+    from tmpc.models.trainers import classifier_metrics
+
+    ds = data.dataset
+    index = {part: getattr(data.split, part) for part in ("validation", "test")}
+    outputs = {part: forward(ds.theta[rows]) for part, rows in index.items()}
+    if classifier:
+        tau, metrics = classifier_metrics(data, outputs, target_coverage)
+        return {"threshold": tau, "target_coverage": target_coverage, "metrics": metrics}
+    return {
+        "metrics": {
+            part: warm_start_metrics(
+                outputs[part], ds.z[rows], data.qp.G, data.qp.linear_terms(ds.theta[rows])[1]
+            )
+            for part, rows in index.items()
+        }
+    }
+
+
+def _save(
+    folder: Path,
+    model: Any,
+    weights: dict[str, np.ndarray],
+    data: TrainingData,
+    output_scaler: Standardizer | None,
+) -> list[str]:
+    """Write the PyTorch weights, the deployed arrays and the scalers; their names."""
+    import torch
+
+    torch.save(model.state_dict(), folder / "weights.pt")
+    save_arrays(folder / "deployed.npz", dict(weights))
+    scalers = data.theta_scaler.to_arrays("theta")
+    if output_scaler is not None:
+        scalers.update(output_scaler.to_arrays("z"))
+    save_arrays(folder / "scalers.npz", dict(scalers))
+    return ["weights.pt", "deployed.npz", "scalers.npz"]
