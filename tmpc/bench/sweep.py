@@ -293,7 +293,9 @@ def _instance_rows(ctx: _Context, i: int, repeats: int) -> list[dict[str, Any]]:
     else:
         rows["tmpc_paper"] = dict(tmpc)
     return [
-        {"instance": int(ctx.instances[i]), "method": method, **rows[method]} for method in METHODS
+        {"instance": int(ctx.instances[i]), "method": method, **rows[method]}
+        for method in METHODS
+        if method in rows
     ]
 
 
