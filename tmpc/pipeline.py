@@ -38,7 +38,6 @@ non-negative); otherwise it continues with steps 3, 5 and 6.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +47,16 @@ from numpy.typing import ArrayLike, NDArray
 from tmpc.certificate import PROFILES, Certificate, Tolerances, certify
 from tmpc.errors import ConfigError, SolverFailedError
 from tmpc.models.predictor import Predictor
+from tmpc.pipeline_types import (
+    ACTIVE_SET_SOLVERS,
+    LOOSE_ACTIVE,
+    PATHS,
+    WORKING_SET_THRESHOLD,
+    Answer,
+    PipelineConfig,
+    Result,
+    Timing,
+)
 from tmpc.polish import CholeskyKKT, polish_working_set
 from tmpc.qp import QP, ParametricQP
 from tmpc.solvers import Solution, WarmStart, get_adapter
@@ -55,161 +64,8 @@ from tmpc.solvers import solve as solve_qp
 
 __all__ = ["PATHS", "PipelineConfig", "Result", "Timing", "TransformerMPC"]
 
-#: How an answer was obtained: the first reduced solve, after repair rounds,
-#: by the full QP, or by the analytic KKT path.
-PATHS = ("reduced", "repaired", "full", "analytic")
-WORKING_SET_THRESHOLD = 0.5
-#: Backends whose answers are vertices of the active set they report (exact up to
-#: rounding); answers of the others (interior-point, ADMM, and HiGHS, whose QP
-#: solver stops at tolerances that leave |z - z*| ~ 1e-6) are polished.
-ACTIVE_SET_SOLVERS = frozenset({"daqp", "qpoases", "quadprog"})
-#: Slack (relative to 1 + |h_i|) under which a row of an *uncertified* full answer
-#: is taken into the working set when polishing it.
-LOOSE_ACTIVE = 1e-4
-
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-#: (x, y, y_eq, certificate) of a certified answer of the original QP.
-Answer = tuple[FloatArray, FloatArray, "FloatArray | None", Certificate]
-
-
-@dataclass(frozen=True)
-class PipelineConfig:
-    """Settings of the execution loop.
-
-    Attributes
-    ----------
-    solver:
-        Backend for the reduced and the full QP (one of ``tmpc.solvers.SOLVERS``
-        or an installed extra).
-    max_repair_rounds:
-        Re-solves with violated rows added back before falling back to the full QP.
-    use_warm_start:
-        Pass the predicted z to backends that consume a primal start.
-    use_working_set:
-        Pass rows with probability >= 0.5 as initial working set (DAQP, qpOASES).
-    analytic:
-        Try the analytic KKT path (paper Section III-D) first.
-    kkt_cache_size:
-        Factorisations of distinct active sets kept by the analytic path.
-    polish:
-        Turn certified answers of interior-point / ADMM backends into the exact
-        solution on their active set (a KKT solve, :mod:`tmpc.polish`), kept only
-        when it certifies too. Their raw answers are ε-optimal: certified
-        residuals of 1e-6 can still leave |z − z*| ≈ 1e-3 on ill-conditioned
-        MPC Hessians. Also rescues a full answer that narrowly fails certification.
-    tolerances:
-        Name of the certification profile (``tmpc.certificate.PROFILES``).
-    settings:
-        Backend settings passed to the adapter (overriding its defaults).
-    """
-
-    solver: str = "daqp"
-    max_repair_rounds: int = 2
-    use_warm_start: bool = True
-    use_working_set: bool = True
-    analytic: bool = False
-    kkt_cache_size: int = 512
-    polish: bool = True
-    tolerances: str = "default"
-    settings: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.max_repair_rounds < 0:
-            raise ConfigError(f"max_repair_rounds must be >= 0, got {self.max_repair_rounds}")
-        if self.kkt_cache_size < 0:
-            raise ConfigError(f"kkt_cache_size must be >= 0, got {self.kkt_cache_size}")
-        if self.tolerances not in PROFILES:
-            raise ConfigError(
-                f"tolerances must be one of {', '.join(PROFILES)}, got {self.tolerances!r}"
-            )
-
-
-@dataclass
-class Timing:
-    """Seconds spent in each stage of one :meth:`TransformerMPC.solve` call.
-
-    Attributes
-    ----------
-    inference:
-        The predictor's forward pass.
-    build:
-        Instantiating the QP for θ and extracting the reduced QP.
-    solve:
-        The first reduced solve (adapter setup + backend), or the analytic solve.
-    verify:
-        Certifying the first reduced answer against the original QP.
-    repair:
-        Repair rounds: building, solving and certifying the enlarged QPs.
-    full:
-        The fallback full solve and its certificate.
-    polish:
-        Polishing the final answer (interior-point / ADMM backends only).
-    """
-
-    inference: float = 0.0
-    build: float = 0.0
-    solve: float = 0.0
-    verify: float = 0.0
-    repair: float = 0.0
-    full: float = 0.0
-    polish: float = 0.0
-
-    @property
-    def total(self) -> float:
-        """End-to-end seconds (the sum of the stages)."""
-        return (
-            self.inference + self.build + self.solve + self.verify + self.repair + self.full
-            + self.polish
-        )  # fmt: skip
-
-
-@dataclass
-class Result:
-    """A certified answer of :meth:`TransformerMPC.solve`.
-
-    Attributes
-    ----------
-    x:
-        ``(n,)`` optimal decision vector of the original QP.
-    y:
-        ``(m,)`` inequality duals in the original row order (zero on removed rows).
-    y_eq:
-        ``(p,)`` equality duals, or ``None``.
-    path:
-        One of :data:`PATHS`.
-    kept:
-        ``(m,)`` rows of the last reduced QP (all rows for the full path).
-    predicted:
-        ``(m,)`` rows the predictor kept.
-    rounds:
-        Repair rounds performed.
-    iterations:
-        Backend iterations, summed over the solves.
-    timing:
-        The per-stage :class:`Timing`.
-    certificate:
-        Certificate of ``(x, y, y_eq)`` for the original QP (always optimal).
-    reduced_solve_time:
-        Adapter time of the first reduced solve alone (the paper's t_RMPC).
-    """
-
-    x: FloatArray
-    y: FloatArray
-    y_eq: FloatArray | None
-    path: str
-    kept: BoolArray
-    predicted: BoolArray
-    rounds: int
-    iterations: int
-    timing: Timing
-    certificate: Certificate
-    reduced_solve_time: float = 0.0
-
-    @property
-    def rows_kept(self) -> int:
-        """Number of rows of the first reduced QP."""
-        return int(self.predicted.sum())
 
 
 class TransformerMPC:
