@@ -170,6 +170,10 @@ def test_analytic_path_accepts_the_true_set_and_rejects_a_wrong_one(robot_name: 
         }
         predictor = FixedPredictor(table, robot.qp.n_params, robot.qp.m)
         pipeline = TransformerMPC(robot.qp, predictor, config=config)
+        unseen = pipeline.solve(thetas[0])  # a set never seen is not tried analytically
+        assert unseen.path != "analytic"
+        assert_same_optimum(unseen, solutions[0], "daqp")
+        pipeline.warm_analytic([guess >= 0.5 for guess in table.values()])
         for theta, expected in zip(thetas, solutions, strict=True):
             result = pipeline.solve(theta)
             assert_same_optimum(result, expected, "daqp")

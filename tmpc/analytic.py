@@ -26,7 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import KKTError
-from tmpc.qp import ParametricQP
+from tmpc.polish import CholeskyKKT
+from tmpc.qp import QP, ParametricQP
 from tmpc.solvers.kkt import affine_kkt_map
 
 __all__ = ["AnalyticSolver", "StackedMap"]
@@ -64,28 +65,45 @@ class StackedMap:
 class AnalyticSolver:
     """Analytic answers for guessed active sets, with an LRU cache of their solution maps.
 
+    Like MLOPT's "strategies", the analytic path is worth trying only for an
+    active set seen before: its affine map then makes the answer one
+    matrix–vector product. A set is admitted to the cache by :meth:`warm`
+    (e.g. the most frequent sets of the training data) or when it has been
+    predicted ``promote_after`` times; for any other set :meth:`solve` returns
+    ``None`` at once (the pipeline goes on with the reduced QP), unless
+    ``solve_unseen`` asks for a direct KKT solve (a Cholesky of ``P`` computed
+    once, :class:`tmpc.polish.CholeskyKKT`).
+
     Parameters
     ----------
     parametric:
         The robot's parametric QP.
     cache_size:
         Number of active sets whose maps are kept (0 disables caching).
+    promote_after:
+        Predictions of a set before its map is built.
+    solve_unseen:
+        Solve sets without a map directly instead of declining them.
     """
 
-    def __init__(self, parametric: ParametricQP, cache_size: int = 512) -> None:
+    def __init__(
+        self,
+        parametric: ParametricQP,
+        cache_size: int = 512,
+        promote_after: int = 2,
+        solve_unseen: bool = False,
+    ) -> None:
         self.parametric = parametric
         self.cache_size = cache_size
+        self.promote_after = promote_after
+        self.solve_unseen = solve_unseen
         self._maps: OrderedDict[bytes, StackedMap | None] = OrderedDict()
+        self._seen: dict[bytes, int] = {}
+        self._direct = CholeskyKKT.maybe(parametric.P)
         self.hits = 0
         self.misses = 0
 
-    def _map(self, active: NDArray[np.bool_]) -> StackedMap | None:
-        key = np.packbits(active).tobytes()
-        if key in self._maps:
-            self.hits += 1
-            self._maps.move_to_end(key)
-            return self._maps[key]
-        self.misses += 1
+    def _build(self, key: bytes, active: NDArray[np.bool_]) -> StackedMap | None:
         try:
             stacked: StackedMap | None = StackedMap(self.parametric, active)
         except KKTError:  # dependent active rows: this guess has no analytic answer
@@ -97,13 +115,29 @@ class AnalyticSolver:
         return stacked
 
     def solve(
-        self, theta: ArrayLike, active: NDArray[np.bool_]
+        self, theta: ArrayLike, active: NDArray[np.bool_], qp: QP | None = None
     ) -> tuple[FloatArray, FloatArray, FloatArray | None] | None:
-        """``(z, y, y_eq)`` with the rows ``active`` as equalities, or ``None`` if singular."""
-        stacked = self._map(active)
-        if stacked is None:
-            return None
-        return stacked.evaluate(np.asarray(theta, dtype=float))
+        """``(z, y, y_eq)`` with the rows ``active`` as equalities, or ``None``.
+
+        ``None`` when the set's KKT system is singular, or when the set has no
+        map yet and is not solved directly (see the class docstring); ``qp``,
+        the instance at θ, is needed for a direct solve.
+        """
+        key = np.packbits(active).tobytes()
+        theta = np.asarray(theta, dtype=float)
+        if key in self._maps:
+            self.hits += 1
+            self._maps.move_to_end(key)
+            stacked = self._maps[key]
+            return None if stacked is None else stacked.evaluate(theta)
+        self.misses += 1
+        seen = self._seen[key] = self._seen.get(key, 0) + 1
+        if seen >= self.promote_after and self.cache_size:
+            stacked = self._build(key, active)
+            return None if stacked is None else stacked.evaluate(theta)
+        if self.solve_unseen and qp is not None and self._direct is not None:
+            return self._direct.point(qp, np.flatnonzero(active))
+        return None
 
     def warm(self, active_sets: Iterable[ArrayLike]) -> int:
         """Precompute the maps of ``active_sets`` (e.g. the most frequent in training data).
@@ -112,6 +146,7 @@ class AnalyticSolver:
         """
         built = 0
         for active in active_sets:
-            built += self._map(np.asarray(active, dtype=bool)) is not None
+            mask = np.asarray(active, dtype=bool)
+            built += self._build(np.packbits(mask).tobytes(), mask) is not None
         self.hits = self.misses = 0
         return built

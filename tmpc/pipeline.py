@@ -368,7 +368,7 @@ class TransformerMPC:
         assert self._analytic is not None
         start = time.perf_counter()
         active = probabilities >= WORKING_SET_THRESHOLD
-        candidate = self._analytic.solve(theta, active)
+        candidate = self._analytic.solve(theta, active, qp)
         timing.solve = time.perf_counter() - start
         if candidate is None:
             return None
