@@ -68,8 +68,8 @@ class AnalyticSolver:
     Like MLOPT's "strategies", the analytic path is worth trying only for an
     active set seen before: its affine map then makes the answer one
     matrix–vector product. A set is admitted to the cache by :meth:`warm`
-    (e.g. the most frequent sets of the training data) or when it has been
-    predicted ``promote_after`` times; for any other set :meth:`solve` returns
+    (e.g. the most frequent sets of the training data) or, optionally, when it
+    has been predicted ``promote_after`` times; for any other set :meth:`solve` returns
     ``None`` at once (the pipeline goes on with the reduced QP), unless
     ``solve_unseen`` asks for a direct KKT solve (a Cholesky of ``P`` computed
     once, :class:`tmpc.polish.CholeskyKKT`).
@@ -81,7 +81,9 @@ class AnalyticSolver:
     cache_size:
         Number of active sets whose maps are kept (0 disables caching).
     promote_after:
-        Predictions of a set before its map is built.
+        Predictions of a set before its map is built (``None``: never; only
+        :meth:`warm` admits sets — what the benchmarks use, so that timing
+        repetitions of one instance do not build maps).
     solve_unseen:
         Solve sets without a map directly instead of declining them.
     """
@@ -90,7 +92,7 @@ class AnalyticSolver:
         self,
         parametric: ParametricQP,
         cache_size: int = 512,
-        promote_after: int = 2,
+        promote_after: int | None = None,
         solve_unseen: bool = False,
     ) -> None:
         self.parametric = parametric
@@ -132,7 +134,7 @@ class AnalyticSolver:
             return None if stacked is None else stacked.evaluate(theta)
         self.misses += 1
         seen = self._seen[key] = self._seen.get(key, 0) + 1
-        if seen >= self.promote_after and self.cache_size:
+        if self.promote_after is not None and seen >= self.promote_after and self.cache_size:
             stacked = self._build(key, active)
             return None if stacked is None else stacked.evaluate(theta)
         if self.solve_unseen and qp is not None and self._direct is not None:

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve_triangular
+from scipy.linalg.lapack import dtrtrs
 
 from tmpc.certificate import Certificate, Tolerances, certify
 from tmpc.qp import QP
@@ -125,10 +125,10 @@ class CholeskyKKT:
         if qp.A is not None:
             assert qp.b is not None
             E, e = np.vstack([E, qp.A]), np.concatenate([e, qp.b])
-        g = solve_triangular(self.L, qp.q, lower=True, check_finite=False)
+        g = _lower_solve(self.L, qp.q)
         multipliers = np.zeros(0)
         if e.size:
-            W = solve_triangular(self.L, E.T, lower=True, check_finite=False)
+            W = _lower_solve(self.L, E.T)
             try:
                 R = np.linalg.cholesky(W.T @ W)
             except np.linalg.LinAlgError:
@@ -136,13 +136,28 @@ class CholeskyKKT:
             pivots = np.diag(R)
             if pivots.min() <= 1e-7 * pivots.max():
                 return None
-            inner = solve_triangular(R, -(e + W.T @ g), lower=True, check_finite=False)
-            multipliers = solve_triangular(R.T, inner, check_finite=False)
+            multipliers = _upper_solve(R.T, _lower_solve(R, -(e + W.T @ g)))
             g = g + W @ multipliers
-        z = -solve_triangular(self.L.T, g, check_finite=False)
+        z = -_upper_solve(self.L.T, g)
         y = np.zeros(qp.m)
         y[rows] = multipliers[: rows.size]
         return z, y, (multipliers[rows.size :] if qp.A is not None else None)
+
+
+def _lower_solve(L: NDArray[np.floating], b: NDArray[np.floating]) -> NDArray[np.float64]:
+    """``L⁻¹ b`` for lower-triangular ``L`` (LAPACK ``dtrtrs`` directly: no wrapper checks)."""
+    x, info = dtrtrs(L, b, lower=1)
+    if info:
+        raise np.linalg.LinAlgError(f"singular triangular factor (dtrtrs info {info})")
+    return np.asarray(x, dtype=np.float64)
+
+
+def _upper_solve(U: NDArray[np.floating], b: NDArray[np.floating]) -> NDArray[np.float64]:
+    """``U⁻¹ b`` for upper-triangular ``U``."""
+    x, info = dtrtrs(U, b, lower=0)
+    if info:
+        raise np.linalg.LinAlgError(f"singular triangular factor (dtrtrs info {info})")
+    return np.asarray(x, dtype=np.float64)
 
 
 def polish_working_set(
