@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import expit
 
 from tmpc.errors import ConfigError
 from tmpc.models.metrics import active_set_metrics
@@ -146,7 +147,11 @@ def _learned_scores(name: str, estimator: Any, x: FloatArray) -> FloatArray:
         return np.asarray(estimator.predict_proba(x), dtype=float)
     if name == "svm":
         decisions = np.column_stack([e.decision_function(x) for e in estimator.estimators_])
-        return 1.0 / (1.0 + np.exp(-decisions))
+        return np.asarray(expit(decisions))
+    if name == "lr":  # predict_proba of each binary model, σ(x wᵀ + b), as one matrix product
+        weight = np.vstack([e.coef_ for e in estimator.estimators_])
+        bias = np.concatenate([e.intercept_ for e in estimator.estimators_])
+        return np.asarray(expit(x @ weight.T + bias))
     probabilities = estimator.predict_proba(x)  # list of (N, 2), classes [False, True]
     return np.column_stack([p[:, 1] for p in probabilities])
 
@@ -206,4 +211,7 @@ def fit_baseline(
         if best is None or key > best[0]:
             best = (key, model)
     assert best is not None
+    from tmpc.models.deploy import single_threaded
+
+    single_threaded(best[1].estimator)  # prediction at batch 1 must not start a joblib pool
     return best[1]

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.special import expit
 
 from tmpc.models.checkpoint import load_arrays
 
@@ -77,7 +78,7 @@ def _onnx_candidate(model: Any, mean: np.ndarray, scale: np.ndarray) -> list[Can
     def batch(theta: np.ndarray) -> np.ndarray:
         x = ((np.atleast_2d(theta) - mean32) * inv32).astype(np.float32)
         logits = session.run(None, {"theta": x})[0]
-        return 1.0 / (1.0 + np.exp(-logits))
+        return expit(logits)
 
     return [("onnxruntime", lambda theta: batch(theta)[0], batch)]
 

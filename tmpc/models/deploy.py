@@ -203,6 +203,7 @@ class BaselinePredictor(Predictor):
         self, spec: ProblemSpec, fitted: Any, scaler: Standardizer, threshold: float, name: str
     ) -> None:
         self.name, self.spec, self.fitted, self.scaler = name, spec, fitted, scaler
+        single_threaded(fitted.estimator)
         self.n_params, self.n_rows = spec.n_params, spec.n_rows
         self.threshold = float(threshold)
 
@@ -235,6 +236,17 @@ class ConstantPredictor(Predictor):
     def predict_batch(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray | None]:
         x = self.spec.check_theta(theta, self.name)
         return np.tile(self.constant, (x.shape[0], 1)), None
+
+
+def single_threaded(estimator: Any) -> None:
+    """Set ``n_jobs = 1`` on a scikit-learn estimator and its sub-estimators.
+
+    A multi-output or forest estimator fitted with ``n_jobs > 1`` would start
+    a joblib pool on *every* prediction (milliseconds at batch 1).
+    """
+    for part in [estimator, *getattr(estimator, "estimators_", [])]:
+        if hasattr(part, "n_jobs"):
+            part.n_jobs = 1
 
 
 def _model_folder(path: Path) -> Path:

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import expit
 
 from tmpc.models.features import ProblemSpec, Standardizer
 
@@ -213,7 +214,7 @@ class NumpyForward:
             linear = theta @ w["linear_weight"] + w["linear_bias"]
             out = out + np.maximum(linear, 0.0) @ w["coupling_weight"]
         if self.output == OUTPUT_SIGMOID:
-            return 1.0 / (1.0 + np.exp(-out))
+            return np.asarray(expit(out))
         return out
 
     def _rows_head(self, encoded: FloatArray) -> FloatArray:
