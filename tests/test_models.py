@@ -129,6 +129,24 @@ def test_training_is_deterministic(data: TrainingData, config: ModelsConfig) -> 
     assert runs[0]["history"]["train_loss"] != runs[2]["history"]["train_loss"]
 
 
+def test_epoch_selection_by_exact_accuracy(data: TrainingData) -> None:
+    training = TrainConfig(epochs=4, patience=4, selection="exact")
+    meta = train_model(
+        "transformer",
+        data,
+        ModelsConfig(classifier=SMALL_C, classifier_training=training),
+        device="cpu",
+        progress=False,
+    )
+    exact, best = meta["history"]["validation_exact"], meta["history"]["best_epoch"]
+    assert len(exact) == 4 and all(0.0 <= e <= 1.0 for e in exact)
+    if best >= 0:
+        assert exact[best] == max(exact)
+    with pytest.raises(ConfigError, match="classifier only"):
+        bad = ModelsConfig(warm_start=SMALL, warm_start_training=training)
+        train_model("warmstart", data, bad, device="cpu", progress=False)
+
+
 @pytest.mark.parametrize("model", ["transformer", "svm", "all_inactive"])
 def test_bad_theta_is_rejected(models: Path, model: str) -> None:
     predictor = load_predictor(models / model)

@@ -13,11 +13,15 @@ backends (``backend=``):
   operations in NumPy (the fallback when the extension is not built).
 
 ``"auto"`` (default) picks the compiled one when it imports. Why compiled:
-``tmpc bench inference --backends`` measures PyTorch eager, TorchScript, ONNX
-Runtime, NumPy and the extension on each robot's model; at batch 1 the
-interpreters' per-operation overhead (about a microsecond per tensor
-operation, some 60 of them for two encoder blocks) dominates a forward of a
-few ten thousand multiply-adds.
+``tmpc bench inference --backends`` times PyTorch eager, TorchScript, ONNX
+Runtime, NumPy and the extension on each robot's Π^c, from raw θ to
+probabilities at batch 1 on one thread. One run on the project's 2-core Xeon
+(median µs, upkie / crazyflie / atlas): PyTorch 223 / 237 / 271, TorchScript
+92 / 100 / 119, ONNX Runtime 45 / 51 / 70, NumPy 94 / 109 / 147, compiled
+5.6 / 17 / 41. At batch 1 the interpreters' per-operation overhead (about a
+microsecond per tensor operation, some 60 of them for two encoder blocks)
+dominates a forward of a few ten thousand multiply-adds; the extension also
+does the checks and both networks in one call from Python.
 
 Baselines run their scikit-learn estimator (slow at batch 1: they are
 reference points for accuracy, not deployment candidates).
