@@ -122,11 +122,14 @@ class TransformerMPC:
 
         ``model_dir`` is a ``tmpc train --out`` folder (holding the
         ``transformer`` and, if trained, ``warmstart`` checkpoints); the robot
-        is rebuilt from the checkpoint's robot name and config.
+        is rebuilt from the checkpoint's robot name and config. Π^w is loaded
+        only for backends that consume a primal warm start.
         """
         from tmpc.models import load_pipeline_parts
 
-        robot, predictor = load_pipeline_parts(model_dir)
+        # Π^w's forward pass is skipped for backends that would ignore its warm start.
+        warm_start = get_adapter(solver).uses_primal_start and config.get("use_warm_start", True)
+        robot, predictor = load_pipeline_parts(model_dir, warm_start=warm_start)
         return cls(robot.qp, predictor, config=PipelineConfig(solver=solver, **config), robot=robot)
 
     @property

@@ -348,9 +348,17 @@ def rebuild_robot(meta: dict[str, Any]) -> Any:
 
 
 def load_pipeline_parts(
-    model_dir: Path | str, robot_name: str | None = None, *, backend: str = "auto"
+    model_dir: Path | str,
+    robot_name: str | None = None,
+    *,
+    warm_start: bool = True,
+    backend: str = "auto",
 ) -> tuple[Any, Predictor]:
-    """``(robot, predictor)`` of a ``tmpc train --out`` folder (Π^c with Π^w when present)."""
+    """``(robot, predictor)`` of a ``tmpc train --out`` folder.
+
+    Π^c, with Π^w as its warm start when present and ``warm_start`` (a
+    pipeline whose backend ignores primal starts skips Π^w's forward pass).
+    """
     folder = _model_folder(Path(model_dir))
-    predictor = load_predictor(folder, robot_name, backend=backend)
+    predictor = load_predictor(folder, robot_name, warm_start=warm_start, backend=backend)
     return rebuild_robot(read_model_json(folder)), predictor
