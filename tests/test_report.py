@@ -70,11 +70,11 @@ def test_timing_numbers_come_from_speedups_csv(folders: Path, report: str) -> No
     assert row[7] == pct(speedups.loc[("upkie", "daqp"), "alpha"])
     # The paper's columns are tmpc.paper's, in ms: 1.1549e-2 s -> 11.55 ms.
     assert _row(accounting, "cvxopt")[1] == ms(paper.TIMES["upkie"]["cvxopt"][0]) == "11.55"
-    row = _row(end_to_end, "qpoases")
-    assert float(row[4]) == pytest.approx(
+    row = _row(end_to_end, "qpoases")  # solver, full, full_warm, ×, full_hot, ×, tmpc, ×, ...
+    assert float(row[6]) == pytest.approx(
         1e3 * speedups.loc[("upkie", "qpoases"), "mean_tmpc"], rel=1e-3
     )
-    assert row[5] == times(speedups.loc[("upkie", "qpoases"), "speedup_tmpc"])
+    assert row[7] == times(speedups.loc[("upkie", "qpoases"), "speedup_tmpc"])
 
 
 def test_fastest_solver_comparison(folders: Path, report: str) -> None:
@@ -84,7 +84,8 @@ def test_fastest_solver_comparison(folders: Path, report: str) -> None:
     fastest = atlas.loc[atlas.mean_full.idxmin()]
     best = atlas.loc[atlas.mean_tmpc.idxmin()]
     assert row[1] == f"{fastest.solver} {ms(fastest.mean_full)}"
-    assert row[3] == times(fastest.mean_full / best.mean_tmpc)
+    assert row[3] == f"{best.solver} {ms(best.mean_tmpc)}"
+    assert row[4] == times(fastest.mean_full / best.mean_tmpc)
 
 
 def test_no_loss_section_counts_uncertified_answers(folders: Path, tmp_path: Path) -> None:

@@ -26,6 +26,7 @@ DPI = 150
 COLOURS: dict[str, str] = {
     "full": "#7f7f7f",
     "full_warm": "#bcbd22",
+    "full_hot": "#17becf",
     "tmpc_paper": "#1f77b4",
     "tmpc": "#ff7f0e",
     "oracle": "#2ca02c",

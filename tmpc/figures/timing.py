@@ -118,6 +118,7 @@ def _end_to_end_series(block: pd.DataFrame) -> list[_Series]:
     names = {
         "full": "full (build + solve)",
         "full_warm": "full, solver's warm start",
+        "full_hot": "full, persistent workspace",
         "tmpc": _TMPC_LABEL,
         "oracle": "oracle active set (bound)",
         "kkt": "analytic KKT path",

@@ -153,22 +153,40 @@ def fastest_section(ctx: ReportContext) -> list[str]:
     for robot in ordered(speedups["robot"], ROBOTS):
         block = speedups[speedups["robot"] == robot]
         full_solver, full = _best(block, "mean_full")
+        hot_solver, hot = (
+            _best(block, "mean_full_hot") if "mean_full_hot" in block else ("-", np.nan)
+        )
         tmpc_solver, tmpc = _best(block, "mean_tmpc")
         oracle_solver, oracle = _best(block, "mean_oracle")
         kkt_solver, kkt = _best(block, "mean_kkt")
         rows.append(
-            [robot, f"{full_solver} {ms(full)}", f"{tmpc_solver} {ms(tmpc)}", times(full / tmpc),
+            [robot, f"{full_solver} {ms(full)}", f"{hot_solver} {ms(hot)}",
+             f"{tmpc_solver} {ms(tmpc)}", times(full / tmpc), times(hot / tmpc),
              f"{oracle_solver} {ms(oracle)}", times(full / oracle), f"{kkt_solver} {ms(kkt)}",
-             times(full / kkt)]
+             times(full / kkt), times(hot / kkt)]
         )  # fmt: skip
     return [
         *lines,
-        "A practitioner would first switch to the fastest solver. Per robot, the fastest plain "
-        "full solve (end to end: build + solve) against TransformerMPC end to end with its best "
-        "backend (times in ms):",
+        "A practitioner would first switch to the fastest solver, and run it the way its "
+        "authors recommend inside an MPC loop. Per robot, the fastest plain full solve (end to "
+        "end: build + solve), cold and with the backend's persistent workspace (`full_hot`), "
+        "against TransformerMPC end to end with its best backend (times in ms; × over the "
+        "fastest cold full, and over the fastest hot full where marked):",
         "",
         *table(
-            ["robot", "fastest full", "best tmpc", "×", "best oracle", "×", "best kkt", "×"],
+            [
+                "robot",
+                "fastest full",
+                "fastest full_hot",
+                "best tmpc",
+                "× cold",
+                "× hot",
+                "best oracle",
+                "× cold",
+                "best kkt",
+                "× cold",
+                "× hot",
+            ],
             rows,
             "lll",
         ),

@@ -97,7 +97,8 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
         )
         second.append(
             [solver, ms(row.get("mean_full")), ms(row.get("mean_full_warm")),
-             times(row.get("speedup_full_warm")), ms(row.get("mean_tmpc")),
+             times(row.get("speedup_full_warm")), ms(row.get("mean_full_hot")),
+             times(row.get("speedup_full_hot")), ms(row.get("mean_tmpc")),
              times(row.get("speedup_tmpc")), ms(row.get("mean_oracle")),
              times(row.get("speedup_oracle")), ms(row.get("mean_kkt")),
              times(row.get("speedup_kkt")), pct(row.get("tmpc_over_oracle")), uncertified]
@@ -111,12 +112,14 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
             first,
             "l",
         ),
-        "End to end (times in ms; × is the speedup over `full`; tmpc/oracle is how close the "
-        "learned predictor comes to the true active set):",
+        "End to end (times in ms; × is the speedup over `full`; `full_hot` is the backend's "
+        "persistent workspace where it has one — DAQP's `Model`, qpOASES' hot start — and "
+        "blank otherwise; tmpc/oracle is how close the learned predictor comes to the true "
+        "active set):",
         "",
         *table(
-            ["solver", "full", "full_warm", "×", "tmpc", "×", "oracle", "×", "kkt", "×",
-             "oracle/tmpc", "uncertified"],
+            ["solver", "full", "full_warm", "×", "full_hot", "×", "tmpc", "×", "oracle", "×",
+             "kkt", "×", "oracle/tmpc", "uncertified"],
             second,
             "l",
         ),
