@@ -82,6 +82,34 @@ def test_bench_inference_writes_its_table(workspace: Path) -> None:
     assert (out / "inference.run.json").exists()
 
 
+def test_train_reuses_up_to_date_models_and_retrains_corrupt_or_changed_ones(
+    workspace: Path, capsys
+) -> None:
+    folder = workspace / "resume" / "upkie"
+    args = ("--model", "lr,all_inactive")
+
+    def train(*extra: str) -> str:
+        status = main(
+            [
+                "train", "--robot", "upkie", "--data", str(workspace / "data" / "upkie"),
+                "--out", str(folder), "--results", str(workspace / "resume_results"),
+                "--quiet", *args, *extra,
+            ]
+        )  # fmt: skip
+        assert status == 0
+        return capsys.readouterr().out
+
+    assert "reused" not in train()
+    first = (folder / "lr" / "model.json").read_text()
+    reused = train()
+    assert reused.count("reused") == 2
+    assert (folder / "lr" / "model.json").read_text() == first
+    (folder / "lr" / "estimator.pkl").write_bytes(b"truncated")
+    assert train().count("reused") == 1  # the corrupt lr folder is trained again
+    assert train("--seed", "1").count("reused") == 0  # another seed: another model
+    assert train("--retrain").count("reused") == 0
+
+
 def test_train_rejects_a_dataset_of_another_robot(workspace: Path, capsys) -> None:
     status = main(
         ["train", "--robot", "atlas", "--data", str(workspace / "data" / "upkie"),

@@ -26,7 +26,7 @@ from tmpc.config import apply_overrides, from_dict, load_yaml, to_dict
 from tmpc.errors import ConfigError
 from tmpc.models.trainers import MODELS, ModelsConfig, default_config, merge_fields
 
-__all__ = ["add_arguments", "load_config", "run", "train_robot"]
+__all__ = ["add_arguments", "load_config", "run", "train_robot", "up_to_date"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,6 +49,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--device", default="auto", help="auto (CUDA when present), cpu or cuda[:i] (default auto)"
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--retrain",
+        action="store_true",
+        help="train every model again, even one whose folder is up to date",
+    )
 
 
 def load_config(
@@ -108,6 +113,39 @@ def _summary(meta: dict[str, Any]) -> str:
     )
 
 
+def up_to_date(
+    folder: Path, name: str, fingerprint: str, config: ModelsConfig, seed: int
+) -> dict[str, Any] | None:
+    """``model.json`` of ``folder`` when it holds model ``name`` trained as asked, else None.
+
+    A folder is up to date when its files match their checksums and it records
+    the same model, dataset fingerprint, seed, split seed and training config
+    (in ``run.json``). This is what lets an interrupted ``tmpc train --model
+    all`` resume without training the finished models again; a changed config
+    or dataset retrains. A corrupt folder is retrained, never trusted.
+    """
+    from tmpc.errors import TmpcError
+    from tmpc.models.checkpoint import read_model_json
+
+    if not (folder / "model.json").exists() or not (folder / "run.json").exists():
+        return None
+    try:
+        meta = read_model_json(folder)
+        run = json.loads((folder / "run.json").read_text())
+    except (TmpcError, ValueError, UnicodeDecodeError):
+        return None
+    wanted = json.loads(json.dumps(to_dict(config), default=str))
+    same = (
+        meta.get("name") == name
+        and meta.get("dataset_fingerprint") == fingerprint
+        and meta.get("seed") == seed
+        and meta.get("split_seed") == config.split_seed
+        and isinstance(run, dict)
+        and run.get("config") == wanted
+    )
+    return meta if same else None
+
+
 def train_robot(
     robot: str,
     models: list[str],
@@ -118,8 +156,13 @@ def train_robot(
     seed: int = 0,
     device: str = "auto",
     progress: bool = True,
+    retrain: bool = False,
 ) -> list[dict[str, Any]]:
-    """Train ``models`` on the dataset ``data``; save under ``out``; merge the accuracy CSV."""
+    """Train ``models`` on the dataset ``data``; save under ``out``; merge the accuracy CSV.
+
+    A model whose folder is already :func:`up_to_date` is reused (its metrics
+    still enter the CSV) unless ``retrain``.
+    """
     from tmpc.dataset import load_dataset
     from tmpc.models.metrics import write_accuracy_csv
     from tmpc.models.trainers import TrainingData, accuracy_rows, train_model
@@ -134,11 +177,15 @@ def train_robot(
     training = TrainingData.build(dataset, split_seed=config.split_seed)
     metas = []
     for name in models:
-        meta = train_model(
-            name, training, config, seed=seed, out=out / name, device=device, progress=progress
-        )
+        meta = None if retrain else up_to_date(out / name, name, dataset.fingerprint, config, seed)
+        if meta is None:
+            meta = train_model(
+                name, training, config, seed=seed, out=out / name, device=device, progress=progress
+            )
+            print(_summary(meta), flush=True)
+        else:
+            print(f"{_summary(meta)} (up to date in {out / name}, reused)", flush=True)
         metas.append(meta)
-        print(_summary(meta), flush=True)
         if results is not None and meta["kind"] != "warmstart":
             write_accuracy_csv(accuracy_rows(meta), results / "accuracy.csv")
     if results is not None:
@@ -161,5 +208,6 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         device=args.device,
         progress=not args.quiet,
+        retrain=args.retrain,
     )
     return 0
