@@ -51,8 +51,17 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+#: Folders of generated outputs: a reproduction rewrites them while it runs, so
+#: their changes do not make the *code* of a commit dirty.
+OUTPUT_FOLDERS = ("results", "figures", "paper", "data", "models", "runs")
+
+
 def git_commit() -> str:
-    """The repository's HEAD commit (with ``-dirty`` when the tree has changes)."""
+    """The repository's HEAD commit, with ``-dirty`` when tracked code has changes.
+
+    Changes under :data:`OUTPUT_FOLDERS` (what the reproduction writes) are
+    not counted.
+    """
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "HEAD"],
@@ -63,7 +72,8 @@ def git_commit() -> str:
             timeout=10,
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", "."]
+            + [f":!{folder}" for folder in OUTPUT_FOLDERS],
             cwd=REPO_ROOT,
             capture_output=True,
             text=True,
