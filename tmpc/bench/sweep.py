@@ -4,7 +4,8 @@ For each robot and solver, on the first ``n`` instances of the dataset's test
 split (the paper averages over 500), with BLAS and PyTorch on one thread and
 after warm-up solves, each instance is timed with every method, interleaved
 (so that drift of a shared machine hits all methods alike), ``repeats``
-times, keeping the median:
+times, keeping the median (and, for the pipelines, the timing breakdown of
+the median repeat):
 
 ``full``
     instantiate the QP for θ + the backend alone, cold (adapter setup + solve).
@@ -16,7 +17,9 @@ times, keeping the median:
     (DAQP's ``Model`` with ``P`` factored once, qpOASES' hot start): how an
     expert runs these solvers inside an MPC loop. Instances are the test split
     in order, not consecutive MPC steps, so a hot start starts from an
-    unrelated previous answer. Absent for the other backends.
+    unrelated previous answer: before every repeat the previous instance is
+    re-solved (untimed), so that no repeat starts from its own optimum.
+    Absent for the other backends.
 ``tmpc``
     :meth:`TransformerMPC.solve` end to end: inference + build + reduced solve
     + verification + repair/full.
@@ -61,6 +64,11 @@ from tmpc.provenance import write_run_info
 __all__ = ["METHODS", "SweepConfig", "add_arguments", "run", "run_sweep"]
 
 METHODS = ("full", "full_warm", "full_hot", "tmpc", "tmpc_paper", "oracle", "kkt")
+
+#: Version of the timing protocol; stored blocks of another version are re-measured.
+#: 2: a pipeline row's breakdown is the median repeat's; ``full_hot`` starts from the
+#: previous instance's workspace on every repeat.
+PROTOCOL = 2
 
 
 @dataclass(frozen=True)
@@ -107,6 +115,7 @@ class SweepConfig:
     def key(self) -> str:
         """Hash of everything a stored (robot, solver) block depends on."""
         relevant = {k: v for k, v in to_dict(self).items() if k not in ("robots", "solvers")}
+        relevant["protocol"] = PROTOCOL
         return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -187,23 +196,34 @@ def _record(result: Any, z_star: np.ndarray, objective: float) -> dict[str, Any]
 
 
 def _time_full(
-    ctx: _Context, theta: np.ndarray, warm: Any, repeats: int, hot: bool = False
+    ctx: _Context,
+    theta: np.ndarray,
+    warm: Any,
+    repeats: int,
+    previous: np.ndarray | None = None,
 ) -> tuple[float, Any]:
+    """Median time of the plain full solve; hot (persistent workspace) when ``previous``.
+
+    A hot solve starts from the workspace the previous test instance left
+    (re-solved untimed before every repeat), never from this instance's own
+    optimum, which a repeat would otherwise hand it for free.
+    """
     from tmpc.certificate import certify
 
     adapter = ctx.pipeline.adapter
     settings = ctx.pipeline.settings
-    qp_holder: list[Any] = []
+    qp = ctx.pipeline.qp.instantiate(theta)
+    hot = previous is not None
+    previous_qp = ctx.pipeline.qp.instantiate(previous) if hot else None
 
     def call() -> Any:
-        qp = ctx.pipeline.qp.instantiate(theta)
-        qp_holder.append(qp)
+        instance = ctx.pipeline.qp.instantiate(theta)
         if hot:
-            return ctx.sequence.solve(qp)
-        return adapter.solve(qp, warm, settings)
+            return ctx.sequence.solve(instance)
+        return adapter.solve(instance, warm, settings)
 
-    seconds, solution = median_time(call, repeats)
-    qp = qp_holder[-1]
+    before = (lambda: ctx.sequence.solve(previous_qp)) if hot else None
+    seconds, solution = median_time(call, repeats, before=before)
     certificate = None
     if solution.x is not None and solution.status == "optimal":
         certificate = certify(
@@ -275,7 +295,8 @@ def _instance_rows(ctx: _Context, i: int, repeats: int) -> list[dict[str, Any]]:
     seconds, (solution_w, certificate_w) = _time_full(ctx, theta, warm, repeats)
     rows["full_warm"] = _full_row(solution_w, certificate_w, seconds, z_star, objective)
     if ctx.sequence is not None:
-        seconds, (solution_h, certificate_h) = _time_full(ctx, theta, None, repeats, hot=True)
+        previous = ctx.thetas[i - 1]  # the last test instance before the first one
+        seconds, (solution_h, certificate_h) = _time_full(ctx, theta, None, repeats, previous)
         rows["full_hot"] = _full_row(solution_h, certificate_h, seconds, z_star, objective)
     rows["tmpc"] = _pipeline_row(ctx.pipeline, theta, z_star, objective, repeats)
     rows["oracle"] = _pipeline_row(ctx.oracle, theta, z_star, objective, repeats)

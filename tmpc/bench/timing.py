@@ -4,7 +4,8 @@
   that solvers and models are compared on equal footing and the numbers do not
   depend on what else the machine runs on its other core.
 * :func:`median_time` repeats a call and returns the median wall time
-  (``time.perf_counter``) and the last result.
+  (``time.perf_counter``) and the result of the median call (so a breakdown
+  read from that result belongs to a typical call, not to an outlier).
 """
 
 from __future__ import annotations
@@ -49,12 +50,22 @@ def single_thread() -> Iterator[None]:
             torch.set_num_threads(torch_threads)
 
 
-def median_time(call: Callable[[], T], repeats: int) -> tuple[float, T]:
-    """``(median seconds over `repeats` calls, result of the last call)``."""
-    times = []
-    result: T
+def median_time(
+    call: Callable[[], T], repeats: int, before: Callable[[], object] | None = None
+) -> tuple[float, T]:
+    """``(median seconds over `repeats` calls, result of the median call)``.
+
+    ``before``, when given, runs untimed before every call (e.g. to put a
+    persistent solver workspace back into the state the call must start from).
+    With an even number of repeats the result is the lower middle call's.
+    """
+    times: list[float] = []
+    results: list[T] = []
     for _ in range(max(repeats, 1)):
+        if before is not None:
+            before()
         start = time.perf_counter()
-        result = call()
+        results.append(call())
         times.append(time.perf_counter() - start)
-    return statistics.median(times), result
+    middle = sorted(range(len(times)), key=times.__getitem__)[(len(times) - 1) // 2]
+    return statistics.median(times), results[middle]
