@@ -272,9 +272,16 @@ def test_cli_generates_from_options_and_yaml(
         "robot: toy_robot:load\nrobot_config: {horizon: 4}\nn: 30\nchunk_size: 10\n"
         "fallback_solvers: []\n"
     )
-    code, _ = run_cli(capsys, "--config", str(yaml_file), "--quiet", "--out", str(tmp_path / "b"))
+    cards = tmp_path / "results" / "datasets"
+    code, _ = run_cli(
+        capsys, "--config", str(yaml_file), "--quiet", "--out", str(tmp_path / "b"),
+        "--card-copy", str(cards),
+    )  # fmt: skip
     assert code == 0
     assert chunk_bytes(tmp_path / "b") == chunk_bytes(tmp_path / "a")
+    copied = json.loads((cards / "toy.json").read_text())
+    assert copied == json.loads((tmp_path / "b" / "card.json").read_text())
+    assert (cards / "toy.md").read_text() == (tmp_path / "b" / "card.md").read_text()
 
 
 @pytest.mark.parametrize(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -119,3 +120,14 @@ def test_moving_states_picks_the_largest_ranges() -> None:
         }
     )
     assert moving_states(frame, count=2) == ["state_1", "state_10"]
+
+
+def test_cards_fall_back_to_the_committed_copies(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    (results / "datasets").mkdir(parents=True)
+    (results / "datasets" / "atlas.json").write_text(json.dumps({"robot": "atlas", "copy": True}))
+    data = tmp_path / "data"
+    (data / "upkie").mkdir(parents=True)
+    (data / "upkie" / "card.json").write_text(json.dumps({"robot": "upkie"}))
+    cards = Inputs(results, data).cards()
+    assert set(cards) == {"upkie", "atlas"} and cards["atlas"]["copy"] is True

@@ -28,7 +28,7 @@ from tmpc.config import from_dict, load_yaml, parse_override
 from tmpc.datagen import GenerationConfig, GenerationReport, RobotSpec, generate
 from tmpc.errors import ConfigError
 
-__all__ = ["add_arguments", "build_request", "run"]
+__all__ = ["add_arguments", "build_request", "copy_card", "run"]
 
 #: CLI option (argparse dest) → GenerationConfig field.
 _GENERATION_OPTIONS = (
@@ -71,6 +71,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="robot config field, repeatable (e.g. horizon=20)",
     )
     add("--config", type=Path, help="YAML file with robot, robot_config and generation fields")
+    add(
+        "--card-copy",
+        type=Path,
+        metavar="FOLDER",
+        help="also write the dataset card as FOLDER/ROBOT.json and .md (datasets are not "
+        "committed; their cards are, e.g. under results/datasets)",
+    )
     add("--quiet", action="store_true", help="no progress bar and no summary")
 
 
@@ -111,9 +118,23 @@ def run(args: argparse.Namespace) -> int:
     report = generate(
         spec, out, config, workers=workers, scheduler=args.scheduler, quiet=args.quiet
     )
+    if args.card_copy is not None:
+        copy_card(report, args.card_copy)
     if not args.quiet:
         print(summary(report))
     return 0
+
+
+def copy_card(report: GenerationReport, folder: Path) -> None:
+    """Write the dataset's card as ``folder/<robot>.json`` and ``folder/<robot>.md``."""
+    import json
+
+    from tmpc.datacard import card_markdown
+
+    folder.mkdir(parents=True, exist_ok=True)
+    name = str(report.card["robot"])
+    (folder / f"{name}.json").write_text(json.dumps(report.card, indent=2, default=str) + "\n")
+    (folder / f"{name}.md").write_text(card_markdown(report.card))
 
 
 def summary(report: GenerationReport) -> str:

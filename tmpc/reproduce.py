@@ -95,6 +95,7 @@ def _data(config: dict[str, Any], out: Path) -> list[list[str]]:
     sizes = section.pop("n", {})
     return [
         ["data", "--robot", robot, "--out", str(out / "data" / robot), "--quiet",
+         "--card-copy", str(out / "results" / "datasets"),
          *(["--n", str(sizes[robot])] if robot in sizes else []), *_flags(section)]
         for robot in _robots(config)
     ]  # fmt: skip
@@ -159,7 +160,9 @@ def _report(config: dict[str, Any], out: Path) -> list[list[str]]:
 
 
 STAGES: tuple[Stage, ...] = (
-    Stage("data", (), _data, lambda c: [f"data/{r}/card.json" for r in _robots(c)]),
+    Stage("data", (), _data,
+          lambda c: [p for r in _robots(c) for p in (f"data/{r}/card.json",
+                                                     f"results/datasets/{r}.json")]),
     Stage("train", ("data",), _train,
           lambda c: ["results/accuracy.csv"] + [f"models/{r}" for r in _robots(c)]),
     Stage("inference", ("train",), _inference, lambda c: ["results/inference.csv"]),

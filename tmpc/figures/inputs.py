@@ -137,10 +137,13 @@ class Inputs:
         return None
 
     def cards(self, robots: Iterable[str] = ROBOTS) -> dict[str, dict[str, Any]]:
-        """Dataset cards ``<data>/<robot>/card.json`` that exist, by robot."""
+        """Dataset cards by robot: ``<data>/<robot>/card.json``, else the committed copy
+        ``<results>/datasets/<robot>.json`` (``tmpc data --card-copy``)."""
         cards = {}
         for robot in robots:
             card = _read_json(self.data / robot / "card.json")
+            if card is None:
+                card = _read_json(self.results / "datasets" / f"{robot}.json")
             if card is not None:
                 cards[robot] = card
         return cards
