@@ -24,6 +24,7 @@ from scipy.linalg import solve_discrete_are
 
 from tmpc.errors import InvalidParameterError, InvalidProblemError
 from tmpc.qp import ParametricQP, RowMetadata
+from tmpc.stage_rows import StageRows, box_rows, concat_rows
 
 __all__ = ["LinearMPC", "StageRows", "lqr"]
 
@@ -42,78 +43,6 @@ def lqr(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike) -> tuple[FloatAr
     P = 0.5 * (P + P.T)
     K = np.asarray(np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A), dtype=np.float64)
     return P, K
-
-
-@dataclass(frozen=True)
-class StageRows:
-    """The one-sided inequality rows of one stage, before condensing.
-
-    Row ``i`` reads ``Sx[i] x_k + Su[i] u_k <= e[i]``.
-
-    Attributes
-    ----------
-    stage:
-        The stage ``k``.
-    Sx, Su, e:
-        ``(r, nx)``, ``(r, nu)``, ``(r,)``.
-    quantity:
-        ``r`` names of the limited quantities.
-    side:
-        ``(r,)``: ``+1`` upper side, ``-1`` lower side, ``0`` one-sided.
-    pair:
-        ``(r,)`` index *within this stage* of the other side, ``-1`` when none.
-    """
-
-    stage: int
-    Sx: FloatArray
-    Su: FloatArray
-    e: FloatArray
-    quantity: tuple[str, ...]
-    side: NDArray[np.int64]
-    pair: NDArray[np.int64]
-
-
-def _box_rows(
-    stage: int, lower: FloatArray | None, upper: FloatArray | None, names: tuple[str, ...],
-    on_state: bool, nx: int, nu: int,
-) -> StageRows:  # fmt: skip
-    """Rows ``±x_i <= ±limit`` of a box on ``x_k`` or ``u_k`` (upper first, no infinite side)."""
-    size = len(names)
-    up = np.full(size, np.inf) if upper is None else upper
-    lo = np.full(size, -np.inf) if lower is None else lower
-    rows, limits, quantity, side, pair = [], [], [], [], []
-    for i in range(size):
-        both = bool(np.isfinite(up[i]) and np.isfinite(lo[i]))
-        for sign, limit in ((1.0, up[i]), (-1.0, -lo[i])):
-            if np.isfinite(limit):
-                rows.append(sign * np.eye(size)[i])
-                limits.append(limit)
-                quantity.append(names[i])
-                side.append(int(sign) if both else 0)
-                pair.append(len(rows) - 1 + int(sign) if both else -1)
-    S = np.array(rows, dtype=float).reshape(len(rows), size)
-    zero = np.zeros((len(rows), nu if on_state else nx))
-    return StageRows(
-        stage, S if on_state else zero, zero if on_state else S, np.array(limits, dtype=float),
-        tuple(quantity), np.array(side, dtype=np.int64), np.array(pair, dtype=np.int64),
-    )  # fmt: skip
-
-
-def _concat(stage: int, parts: list[StageRows], nx: int, nu: int) -> StageRows:
-    """One block of rows from consecutive blocks (pair indices shifted)."""
-    offsets = np.cumsum([0] + [len(p.e) for p in parts])
-    return StageRows(
-        stage,
-        np.vstack([np.zeros((0, nx))] + [p.Sx for p in parts]),
-        np.vstack([np.zeros((0, nu))] + [p.Su for p in parts]),
-        np.concatenate([np.zeros(0)] + [p.e for p in parts]),
-        tuple(name for p in parts for name in p.quantity),
-        np.concatenate([np.zeros(0, np.int64)] + [p.side for p in parts]),
-        np.concatenate(
-            [np.zeros(0, np.int64)]
-            + [np.where(p.pair >= 0, p.pair + o, -1) for p, o in zip(parts, offsets, strict=False)]
-        ),
-    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -322,10 +251,10 @@ class LinearMPC:
         parts = []
         if k >= 1:
             names = self._names("state")
-            parts.append(_box_rows(k, self.state_lower, self.state_upper, names, True, nx, nu))
+            parts.append(box_rows(k, self.state_lower, self.state_upper, names, True, nx, nu))
         if k < N:
             names = self._names("input")
-            parts.append(_box_rows(k, self.input_lower, self.input_upper, names, False, nx, nu))
+            parts.append(box_rows(k, self.input_lower, self.input_upper, names, False, nx, nu))
         if k < N and self.e is not None:
             assert self.C is not None and self.D is not None
             keep = np.any(self.D != 0, axis=1) if k == 0 else np.ones(len(self.e), dtype=bool)
@@ -336,11 +265,11 @@ class LinearMPC:
             parts.append(
                 StageRows(k, self.C[keep], self.D[keep], self.e[keep], names, 0 * no_pair, no_pair)
             )
-        return _concat(k, parts, nx, nu)
+        return concat_rows(k, parts, nx, nu)
 
     def rows(self) -> RowMetadata:
         """Metadata of the inequality rows (the same for both forms)."""
-        every = _concat(-1, list(self._stages), self.nx, self.nu)
+        every = concat_rows(-1, list(self._stages), self.nx, self.nu)
         stage = np.concatenate([np.full(len(b.e), b.stage) for b in self._stages])
         return RowMetadata(stage, every.quantity, every.side, every.pair)
 
