@@ -86,6 +86,13 @@ def test_fastest_solver_comparison(folders: Path, report: str) -> None:
     assert row[1] == f"{fastest.solver} {ms(fastest.mean_full)}"
     assert row[3] == f"{best.solver} {ms(best.mean_tmpc)}"
     assert row[4] == times(fastest.mean_full / best.mean_tmpc)
+    summary = _row(
+        _section(report, "## Summary"), "end to end over the fastest plain solver, atlas"
+    )
+    assert summary[2].startswith(
+        f"tmpc ({best.solver}) {times(fastest.mean_full / best.mean_tmpc)}, analytic"
+    )
+    assert f"over {fastest.solver} cold" in summary[2]
 
 
 def test_no_loss_section_counts_uncertified_answers(folders: Path, tmp_path: Path) -> None:

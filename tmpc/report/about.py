@@ -44,6 +44,8 @@ def summary_section(ctx: ReportContext) -> list[str]:
              f"formula {_span(block['speedup_tmpc_paper'])}; end to end "
              f"{_span(block['speedup_tmpc'])}", "§1"]
         )  # fmt: skip
+    if speedups is not None:
+        rows += _fastest_rows(speedups)
     reduction = reduction_values(ctx.csv("accuracy.csv"), speedups, ctx.cards)
     for _, row in reduction.iterrows():
         rows.append(
@@ -83,6 +85,24 @@ def summary_section(ctx: ReportContext) -> list[str]:
         "",
         *table(["claim", "paper", "ours", "details"], rows, "lll"),
     ]
+
+
+def _fastest_rows(speedups: pd.DataFrame) -> list[list[str]]:
+    """Summary rows: the best TransformerMPC backend against the fastest plain solver."""
+    from tmpc.report.solvers import fastest
+
+    rows = []
+    for robot, best in fastest(speedups).items():
+        (full_solver, full), (hot_solver, hot) = best["full"], best["full_hot"]
+        (tmpc_solver, tmpc), (kkt_solver, kkt) = best["tmpc"], best["kkt"]
+        hot_text = f"; over {hot_solver} hot {times(hot / tmpc)} / {times(hot / kkt)}"
+        rows.append(
+            [f"end to end over the fastest plain solver, {robot}", "(not compared)",
+             f"tmpc ({tmpc_solver}) {times(full / tmpc)}, analytic ({kkt_solver}) "
+             f"{times(full / kkt)} over {full_solver} cold"
+             + (hot_text if np.isfinite(hot) else ""), "§1"]
+        )  # fmt: skip
+    return rows
 
 
 def _loop_rows(ctx: ReportContext) -> list[list[str]]:

@@ -18,7 +18,7 @@ from tmpc.figures.inputs import ROBOTS, SOLVERS, ordered
 from tmpc.figures.timing import STAGES
 from tmpc.report.context import ReportContext, ms, pct, table, times
 
-__all__ = ["ALGORITHMS", "breakdown_section", "fastest_section", "solver_reasons"]
+__all__ = ["ALGORITHMS", "breakdown_section", "fastest", "fastest_section", "solver_reasons"]
 
 #: Algorithm of each backend and its family (interior, active, lagrangian).
 ALGORITHMS: dict[str, tuple[str, str]] = {
@@ -143,6 +143,21 @@ def _best(block: pd.DataFrame, column: str) -> tuple[str, float]:
     return str(row["solver"]), float(row[column])
 
 
+def fastest(speedups: pd.DataFrame) -> dict[str, dict[str, tuple[str, float]]]:
+    """Per robot, the backend and mean time (s) of the fastest cell of each method.
+
+    Keys of the inner mapping: ``full``, ``full_hot``, ``tmpc``, ``oracle``, ``kkt``.
+    """
+    best = {}
+    for robot in ordered(speedups["robot"], ROBOTS):
+        block = speedups[speedups["robot"] == robot]
+        best[robot] = {
+            method: _best(block, f"mean_{method}")
+            for method in ("full", "full_hot", "tmpc", "oracle", "kkt")
+        }
+    return best
+
+
 def fastest_section(ctx: ReportContext) -> list[str]:
     """Why not just use the fastest solver: best tmpc end to end vs the fastest plain full."""
     speedups = ctx.csv("speedups.csv")
@@ -150,15 +165,10 @@ def fastest_section(ctx: ReportContext) -> list[str]:
     if speedups is None:
         return lines + ctx.missing("speedups.csv", "tmpc bench sweep")
     rows = []
-    for robot in ordered(speedups["robot"], ROBOTS):
-        block = speedups[speedups["robot"] == robot]
-        full_solver, full = _best(block, "mean_full")
-        hot_solver, hot = (
-            _best(block, "mean_full_hot") if "mean_full_hot" in block else ("-", np.nan)
-        )
-        tmpc_solver, tmpc = _best(block, "mean_tmpc")
-        oracle_solver, oracle = _best(block, "mean_oracle")
-        kkt_solver, kkt = _best(block, "mean_kkt")
+    for robot, best in fastest(speedups).items():
+        (full_solver, full), (hot_solver, hot) = best["full"], best["full_hot"]
+        (tmpc_solver, tmpc), (oracle_solver, oracle) = best["tmpc"], best["oracle"]
+        kkt_solver, kkt = best["kkt"]
         rows.append(
             [robot, f"{full_solver} {ms(full)}", f"{hot_solver} {ms(hot)}",
              f"{tmpc_solver} {ms(tmpc)}", times(full / tmpc), times(hot / tmpc),
