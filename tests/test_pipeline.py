@@ -192,3 +192,51 @@ def test_analytic_cache_reuses_solution_maps() -> None:
         assert pipeline.solve(theta).path == "analytic"
     assert pipeline._analytic is not None
     assert pipeline._analytic.misses == 0
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+def test_fused_analytic_call_equals_building_and_certifying(robot_name: str) -> None:
+    from tmpc.analytic import AnalyticSolver
+    from tmpc.certificate import PROFILES, certify
+
+    pytest.importorskip("tmpc._kernels")
+    robot, thetas, solutions = reference(robot_name)
+    analytic = AnalyticSolver(robot.qp)
+    rng = np.random.default_rng(3)
+    for theta, solution in zip(thetas, solutions, strict=True):
+        for guess in wrong_predictions(solution.certificate.active, rng).values():
+            active = guess >= 0.5
+            analytic.warm([active])
+            qp = robot.qp.instantiate(theta)
+            expected = analytic.solve(theta, active, qp)
+            fused = analytic.certified(theta, active, PROFILES["default"])
+            if expected is None:  # a singular guess has no map and no fused answer
+                assert fused is None
+                continue
+            assert fused is not None
+            z, y, q, h, certificate = fused
+            np.testing.assert_allclose(z, expected[0], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(y, expected[1], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(q, qp.q, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(h, qp.h, rtol=1e-12, atol=1e-12)
+            reference_certificate = certify(qp, z, y, "default")
+            assert certificate.optimal == reference_certificate.optimal
+            for name in ("primal_residual", "dual_residual", "duality_gap", "complementarity"):
+                assert getattr(certificate, name) == pytest.approx(
+                    getattr(reference_certificate, name), rel=1e-6, abs=1e-9
+                )
+
+
+def test_fused_analytic_call_rejects_non_finite_theta() -> None:
+    from tmpc.analytic import AnalyticSolver
+    from tmpc.certificate import PROFILES
+
+    pytest.importorskip("tmpc._kernels")
+    robot, thetas, solutions = reference("upkie")
+    analytic = AnalyticSolver(robot.qp)
+    active = solutions[0].certificate.active
+    analytic.warm([active])
+    theta = thetas[0].copy()
+    theta[0] = np.nan
+    with pytest.raises(InvalidParameterError, match="NaN or infinite"):
+        analytic.certified(theta, active, PROFILES["default"])

@@ -15,6 +15,10 @@ the maps of recently used sets in an LRU cache — as MLOPT keeps its
 matrix–vector product. Whether the guessed set was right is *not* decided
 here: the pipeline certifies the answer against the original QP (feasible
 inactive rows, non-negative multipliers) and falls back otherwise.
+:meth:`AnalyticSolver.certified` does map, QP vectors and the certificate's
+KKT residuals in one compiled call (``tmpc._kernels.affine_kkt``): a cached
+set then costs one matrix–vector product and the certificate, without
+building the QP first.
 """
 
 from __future__ import annotations
@@ -25,7 +29,9 @@ from collections.abc import Iterable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tmpc.errors import KKTError
+from tmpc.certificate import Certificate, Tolerances, certificate_from_residuals
+from tmpc.errors import InvalidParameterError, KKTError
+from tmpc.kernels import compiled
 from tmpc.polish import CholeskyKKT
 from tmpc.qp import QP, ParametricQP
 from tmpc.solvers.kkt import affine_kkt_map
@@ -52,6 +58,15 @@ class StackedMap:
         self.n, self.m, self.p = parametric.n, parametric.m, parametric.p
         self.matrix = np.ascontiguousarray(np.vstack([affine.K, affine.L, affine.L_eq]))
         self.offset = np.concatenate([affine.k, affine.l, affine.l_eq])
+        #: ``[z; y_𝒜; q; h] = fused_matrix θ + fused_offset`` (no equality rows only): the
+        #: answer and the QP's vectors in one product, for :meth:`AnalyticSolver.certified`.
+        self.fused: tuple[FloatArray, FloatArray] | None = None
+        if self.p == 0:
+            self.fused = (
+                np.ascontiguousarray(np.vstack([affine.K, affine.L, parametric.q_theta,
+                                                parametric.h_theta])),
+                np.concatenate([affine.k, affine.l, parametric.q0, parametric.h0]),
+            )  # fmt: skip
 
     def evaluate(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """``(z, y, y_eq)`` at θ, ``y`` zero outside the active rows."""
@@ -140,6 +155,35 @@ class AnalyticSolver:
         if self.solve_unseen and qp is not None and self._direct is not None:
             return self._direct.point(qp, np.flatnonzero(active))
         return None
+
+    def certified(
+        self, theta: FloatArray, active: NDArray[np.bool_], tolerances: Tolerances
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, Certificate] | None:
+        """``(z, y, q(θ), h(θ), certificate)`` for a cached set in one compiled call, or ``None``.
+
+        The compiled kernel evaluates the set's map together with ``q(θ)`` and
+        ``h(θ)`` and the KKT residuals of the answer for the QP at θ — the
+        numbers :func:`tmpc.certificate.certify` would compute, without
+        building the QP first. ``None`` (then use :meth:`solve` on the
+        instantiated QP) when the set has no map, its KKT system was singular,
+        the QP has equality rows, or the kernels are not built.
+        """
+        kernels = compiled()
+        key = np.packbits(active).tobytes()
+        stacked = self._maps.get(key)
+        if kernels is None or stacked is None or stacked.fused is None:
+            return None
+        self.hits += 1
+        self._maps.move_to_end(key)
+        parametric = self.parametric
+        matrix, offset = stacked.fused
+        try:
+            z, y, q, h, values = kernels.affine_kkt(
+                matrix, offset, theta, stacked.rows, parametric.P, parametric.G, parametric.n
+            )
+        except ValueError as error:  # NaN/inf θ or a non-finite answer
+            raise InvalidParameterError(f"analytic path: {error}") from None
+        return z, y, q, h, certificate_from_residuals(values, y, tolerances)
 
     def warm(self, active_sets: Iterable[ArrayLike]) -> int:
         """Precompute the maps of ``active_sets`` (e.g. the most frequent in training data).

@@ -29,7 +29,7 @@ from tmpc.kernels import compiled
 if TYPE_CHECKING:
     from tmpc.qp import QP
 
-__all__ = ["PROFILES", "Certificate", "Tolerances", "certify"]
+__all__ = ["PROFILES", "Certificate", "Tolerances", "certificate_from_residuals", "certify"]
 
 
 @dataclass(frozen=True)
@@ -192,6 +192,19 @@ def certify(
     else:
         _check_finite(x, y, duals_eq)
         values = _residuals_numpy(qp, x, y, duals_eq)
+    return certificate_from_residuals(values, y, tolerances)
+
+
+def certificate_from_residuals(
+    values: tuple[Any, ...], y: NDArray[np.float64], tolerances: Tolerances
+) -> Certificate:
+    """The :class:`Certificate` of the residual tuple of the ``kkt_residuals`` kernel.
+
+    ``values`` is ``(slack, primal, stationarity, dual_sign, complementarity,
+    |gap|, objective, |h|, |Gx|, |Px|, |q|, |Gᵀy|, |y|, |qᵀx|, eq_scale)``, as
+    :func:`_residuals_numpy` and the compiled kernels return it; ``y`` the
+    inequality duals they were computed with.
+    """
     (slack, primal, dual, dual_sign, complementarity, gap, objective, h_inf, Gx_inf, Px_inf,
      q_inf, Gty_inf, y_inf, qx_abs, eq_scale) = values  # fmt: skip
     rel = tolerances.relative

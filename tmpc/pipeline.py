@@ -32,7 +32,10 @@ too (``PipelineConfig.polish``), so that every backend returns the same z*.
 The analytic variant (paper Section III-D) replaces step 3 by the KKT solve of
 the predicted active rows as equalities (:mod:`tmpc.analytic`), accepted only
 when the certificate of step 4 holds (all rows feasible, multipliers
-non-negative); otherwise it continues with steps 3, 5 and 6.
+non-negative); otherwise it continues with steps 3, 5 and 6. For an active set
+whose solution map is cached, answer, ``q(θ)``, ``h(θ)`` and the certificate's
+residuals come from one compiled call (:meth:`tmpc.analytic.AnalyticSolver.certified`),
+without building the QP first; the same residuals as :func:`~tmpc.qp.certify`.
 """
 
 from __future__ import annotations
@@ -147,14 +150,19 @@ class TransformerMPC:
         predicted = probabilities >= self.predictor.threshold
         timing.inference = time.perf_counter() - start
 
-        start = time.perf_counter()
-        qp = self.qp.instantiate(theta)
-        timing.build = time.perf_counter() - start
-
+        qp = None
         if self._analytic is not None:
-            result = self._try_analytic(theta, qp, probabilities, predicted, timing)
+            result, qp = self._try_cached_analytic(theta, probabilities, predicted, timing)
             if result is not None:
                 return result
+        if qp is None:
+            start = time.perf_counter()
+            qp = self.qp.instantiate(theta)
+            timing.build = time.perf_counter() - start
+            if self._analytic is not None:
+                result = self._try_analytic(theta, qp, probabilities, predicted, timing)
+                if result is not None:
+                    return result
         return self._solve_reduced(qp, probabilities, predicted, warm_x, timing)
 
     def solve_full(self, theta: ArrayLike) -> Solution:
@@ -359,6 +367,43 @@ class TransformerMPC:
         if self._analytic is None:
             raise ConfigError("warm_analytic needs a pipeline built with analytic=True")
         return self._analytic.warm(active_sets)
+
+    def _try_cached_analytic(
+        self, theta: ArrayLike, probabilities: FloatArray, predicted: BoolArray, timing: Timing
+    ) -> tuple[Result | None, QP | None]:
+        """The analytic path for a cached set in one compiled call (build and check included).
+
+        Returns ``(result, None)`` when certified, ``(None, qp)`` when the set
+        was wrong (``qp``, the QP at θ, is reused by the reduced solve), and
+        ``(None, None)`` when the fused call does not apply.
+        """
+        assert self._analytic is not None
+        start = time.perf_counter()
+        active = probabilities >= WORKING_SET_THRESHOLD
+        theta = np.asarray(theta, dtype=float)  # the kernel rejects NaN/inf entries itself
+        if theta.shape != (self.qp.n_params,):
+            return None, None  # instantiate explains the shape error
+        fused = self._analytic.certified(theta, active, self.tolerances)
+        timing.solve = time.perf_counter() - start
+        if fused is None:
+            return None, None
+        x, y, q, h, certificate = fused
+        if not certificate.optimal:
+            return None, QP.trusted(self.qp.P, q, self.qp.G, h, None, None, self.qp.rows)
+        result = Result(
+            x=x,
+            y=y,
+            y_eq=None,
+            path="analytic",
+            kept=active,
+            predicted=predicted,
+            rounds=0,
+            iterations=0,
+            timing=timing,
+            certificate=certificate,
+            reduced_solve_time=timing.solve,
+        )
+        return result, None
 
     def _try_analytic(
         self,

@@ -105,6 +105,10 @@ class Timing:
         Instantiating the QP for θ and extracting the reduced QP.
     solve:
         The first reduced solve (adapter setup + backend), or the analytic solve.
+        For a set whose solution map is cached, the analytic path is one
+        compiled call that also builds ``q(θ), h(θ)`` and computes the
+        certificate's residuals: its whole cost is counted here (``build`` and
+        ``verify`` stay 0 when it is accepted).
     verify:
         Certifying the first reduced answer against the original QP.
     repair:
