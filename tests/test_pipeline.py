@@ -240,3 +240,33 @@ def test_fused_analytic_call_rejects_non_finite_theta() -> None:
     theta[0] = np.nan
     with pytest.raises(InvalidParameterError, match="NaN or infinite"):
         analytic.certified(theta, active, PROFILES["default"])
+
+
+@pytest.mark.parametrize("robot_name", ROBOTS)
+@pytest.mark.parametrize("solver", ["daqp", "qpoases"])
+def test_hot_fallback_is_exact_whatever_the_prediction(robot_name: str, solver: str) -> None:
+    robot, thetas, solutions = reference(robot_name)
+    rng = np.random.default_rng(5)
+    cases = [wrong_predictions(s.certificate.active, rng) for s in solutions]
+    config = PipelineConfig(solver=solver, analytic=True, hot_fallback=True)
+    for case in ("exact", "missing", "extra", "empty"):
+        table = {
+            np.ascontiguousarray(theta).tobytes(): cases[i][case] for i, theta in enumerate(thetas)
+        }
+        pipeline = TransformerMPC(
+            robot.qp, FixedPredictor(table, robot.qp.n_params, robot.qp.m), config=config
+        )
+        pipeline.warm_analytic([guess >= 0.5 for guess in table.values()])
+        for theta, expected in zip(thetas, solutions, strict=True):
+            result = pipeline.solve(theta)
+            assert_same_optimum(result, expected, solver)
+            # a wrong guess never goes through the reduced QP: the full QP, hot, decides
+            assert result.path == ("analytic" if case == "exact" else "full")
+            assert result.timing.full > 0 or result.path == "analytic"
+
+
+def test_hot_fallback_needs_a_persistent_workspace() -> None:
+    robot = reference("upkie")[0]
+    predictor = KeepAllPredictor(robot.qp.n_params, robot.qp.m)
+    with pytest.raises(ConfigError, match="persistent workspace"):
+        TransformerMPC(robot.qp, predictor, config=PipelineConfig(solver="piqp", hot_fallback=True))

@@ -71,6 +71,10 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 
+#: Backends whose persistent-workspace answers are exact vertices (no polishing needed).
+EXACT_HOT = frozenset({"daqp"})
+
+
 class TransformerMPC:
     """Predict → reduce → solve → verify → repair → full, certified (see the module docstring).
 
@@ -113,6 +117,15 @@ class TransformerMPC:
         self.tolerances: Tolerances = PROFILES[config.tolerances]
         self._settings = {**self.adapter.default_settings, **config.settings}
         self._kkt = CholeskyKKT.maybe(qp.P) if config.polish else None
+        self._hot = None
+        if config.hot_fallback:
+            sequence = getattr(self.adapter, "sequence", None)
+            if sequence is None:
+                raise ConfigError(
+                    f"hot_fallback needs a backend with a persistent workspace (daqp, qpoases); "
+                    f"{config.solver} has none: use hot_fallback=False"
+                )
+            self._hot = sequence(self._settings)
         self._analytic = None
         if config.analytic:
             from tmpc.analytic import AnalyticSolver
@@ -163,7 +176,55 @@ class TransformerMPC:
                 result = self._try_analytic(theta, qp, probabilities, predicted, timing)
                 if result is not None:
                     return result
+        if self._hot is not None:
+            return self._solve_hot(qp, probabilities, predicted, warm_x, timing)
         return self._solve_reduced(qp, probabilities, predicted, warm_x, timing)
+
+    def _solve_hot(
+        self,
+        qp: QP,
+        probabilities: FloatArray,
+        predicted: BoolArray,
+        warm_x: FloatArray | None,
+        timing: Timing,
+    ) -> Result:
+        """The full QP through the persistent workspace (``hot_fallback``), certified."""
+        assert self._hot is not None
+        start = time.perf_counter()
+        solution = self._hot.solve(qp, WarmStart(active=probabilities >= WORKING_SET_THRESHOLD))
+        answer = None
+        if solution.optimal and solution.x is not None and solution.y is not None:
+            certificate = certify(qp, solution.x, solution.y, self.tolerances, y_eq=solution.y_eq)
+            if certificate.optimal:
+                answer = (solution.x, solution.y, solution.y_eq, certificate)
+        timing.full = time.perf_counter() - start
+        if answer is not None and self.config.polish and self.config.solver not in EXACT_HOT:
+            # qpOASES' hot start can end at its regularised Hessian's optimum (|Δz| ~ 1e-4
+            # on Atlas, yet certified): polish to the exact KKT point, kept if it certifies.
+            start = time.perf_counter()
+            working = answer[3].active | (answer[1] > self.tolerances.strong)
+            polished = polish_working_set(qp, working, self.tolerances, kkt=self._kkt)
+            timing.polish += time.perf_counter() - start
+            answer = polished if polished is not None else answer
+        if answer is None:  # the cold full solve decides (and raises if it cannot certify)
+            hot_time = timing.full
+            result = self._solve_full(qp, predicted, warm_x, 0, 0, timing, 0.0)
+            timing.full += hot_time
+            return result
+        x, y, y_eq, certificate = answer
+        return Result(
+            x=x,
+            y=y,
+            y_eq=y_eq,
+            path="full",
+            kept=np.ones(qp.m, dtype=bool),
+            predicted=predicted,
+            rounds=0,
+            iterations=max(solution.iterations, 0),
+            timing=timing,
+            certificate=certificate,
+            reduced_solve_time=0.0,
+        )
 
     def solve_full(self, theta: ArrayLike) -> Solution:
         """The plain full solve with the configured backend (certified), for comparison."""
@@ -360,6 +421,11 @@ class TransformerMPC:
         polished = polish_working_set(qp, working, self.tolerances, kkt=self._kkt)
         timing.polish += time.perf_counter() - start
         return polished if polished is not None else (x, y, y_eq, certificate)
+
+    @property
+    def hot_workspace(self) -> Any:
+        """The backend's persistent workspace of ``hot_fallback`` (``None`` without it)."""
+        return self._hot
 
     def warm_analytic(self, active_sets: Any) -> int:
         """Precompute the analytic path's solution maps for ``active_sets`` (see

@@ -58,6 +58,15 @@ class PipelineConfig:
         Pass rows with probability >= 0.5 as initial working set (DAQP, qpOASES).
     analytic:
         Try the analytic KKT path (paper Section III-D) first.
+    hot_fallback:
+        Where the analytic path is off or declines, solve the *full* QP through
+        the backend's persistent workspace (``adapter.sequence()``: DAQP's
+        ``Model`` with ``P`` factored once, qpOASES' hot start) instead of the
+        reduced QP, started from the rows with probability >= 0.5 (DAQP uses
+        them; qpOASES' hot start begins from its previous working set). The
+        answer is the full QP's, so no repair is needed; it is certified like
+        every other, and a failure falls back to the cold full solve. Keeps
+        solver state between calls: one pipeline per thread.
     kkt_cache_size:
         Factorisations of distinct active sets kept by the analytic path.
     polish:
@@ -77,6 +86,7 @@ class PipelineConfig:
     use_warm_start: bool = True
     use_working_set: bool = True
     analytic: bool = False
+    hot_fallback: bool = False
     kkt_cache_size: int = 512
     polish: bool = True
     tolerances: str = "default"

@@ -4,7 +4,8 @@ A pure function of ``results/sweep.csv``. Speedups are ratios of means over
 the test instances, as the paper's figures are:
 
 * ``speedup_<method> = mean(full.time) / mean(<method>.time)`` for the
-  end-to-end methods (``full_warm``, ``full_hot``, ``tmpc``, ``oracle``, ``kkt``), where
+  end-to-end methods (``full_warm``, ``full_hot``, ``tmpc``, ``oracle``, ``kkt``,
+  ``kkt_hot``), where
   ``full.time`` includes building the QP for θ, as ``tmpc`` does;
 * ``speedup_tmpc_paper = mean(full.t_solve) / mean(tmpc_paper.time)``: the
   paper's accounting, solver time only on both sides (no QP building, no
@@ -22,7 +23,7 @@ from tmpc import paper
 
 __all__ = ["format_table", "speedup_table"]
 
-END_TO_END = ("full_warm", "full_hot", "tmpc", "oracle", "kkt")
+END_TO_END = ("full_warm", "full_hot", "tmpc", "oracle", "kkt", "kkt_hot")
 
 
 def speedup_table(sweep: pd.DataFrame) -> pd.DataFrame:
@@ -77,6 +78,7 @@ def format_table(table: pd.DataFrame) -> str:
         ("speedup_tmpc", "x end-to-end", "{:.2f}"),
         ("speedup_oracle", "x oracle", "{:.2f}"),
         ("speedup_kkt", "x kkt", "{:.2f}"),
+        ("speedup_kkt_hot", "x kkt hot", "{:.2f}"),
     ]
     present = [c for c in columns if c[0] in table.columns]
     header = [title for _, title, _ in present]

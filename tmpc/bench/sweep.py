@@ -35,6 +35,12 @@ the median repeat):
 ``kkt``
     the analytic path (paper Section III-D) end to end, falling back to the
     reduced/full solves when the certificate fails.
+``kkt_hot``
+    the analytic path falling back to the full QP through the backend's
+    persistent workspace, started from the predicted working set
+    (``PipelineConfig.hot_fallback``); where the backend has one. Like
+    ``full_hot``, every repeat starts from the workspace the previous
+    instance left.
 
 Rows of ``results/sweep.csv`` are keyed by (robot, instance, solver, method)
 and carry every timing component, rows kept, path, certificate residuals,
@@ -63,12 +69,12 @@ from tmpc.provenance import write_run_info
 
 __all__ = ["METHODS", "SweepConfig", "add_arguments", "run", "run_sweep"]
 
-METHODS = ("full", "full_warm", "full_hot", "tmpc", "tmpc_paper", "oracle", "kkt")
+METHODS = ("full", "full_warm", "full_hot", "tmpc", "tmpc_paper", "oracle", "kkt", "kkt_hot")
 
 #: Version of the timing protocol; stored blocks of another version are re-measured.
 #: 2: a pipeline row's breakdown is the median repeat's; ``full_hot`` starts from the
-#: previous instance's workspace on every repeat.
-PROTOCOL = 2
+#: previous instance's workspace on every repeat. 3: the ``kkt_hot`` method.
+PROTOCOL = 3
 
 
 @dataclass(frozen=True)
@@ -133,6 +139,7 @@ class _Context:
     analytic: Any
     fingerprint: str
     sequence: Any = None
+    analytic_hot: Any = None
 
 
 def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
@@ -155,8 +162,14 @@ def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
     analytic = TransformerMPC(
         qp, pipeline.predictor, config=PipelineConfig(**{**base.__dict__, "analytic": True})
     )
-    analytic.warm_analytic(_frequent_sets(dataset.active[dataset.split(config.split_seed).train]))
+    frequent = _frequent_sets(dataset.active[dataset.split(config.split_seed).train])
+    analytic.warm_analytic(frequent)
     sequence = getattr(pipeline.adapter, "sequence", None)
+    analytic_hot = None
+    if sequence is not None:
+        hot_config = PipelineConfig(**{**base.__dict__, "analytic": True, "hot_fallback": True})
+        analytic_hot = TransformerMPC(qp, pipeline.predictor, config=hot_config)
+        analytic_hot.warm_analytic(frequent)
     return _Context(
         pipeline.robot,
         dataset.theta[test],
@@ -168,6 +181,7 @@ def _context(config: SweepConfig, robot_name: str, solver: str) -> _Context:
         analytic,
         dataset.fingerprint,
         sequence(pipeline.settings) if sequence is not None else None,
+        analytic_hot,
     )
 
 
@@ -260,10 +274,15 @@ def _full_row(
 
 
 def _pipeline_row(
-    pipeline: Any, theta: np.ndarray, z_star: np.ndarray, objective: float, repeats: int
+    pipeline: Any,
+    theta: np.ndarray,
+    z_star: np.ndarray,
+    objective: float,
+    repeats: int,
+    before: Any = None,
 ) -> dict[str, Any]:
     try:
-        _, result = median_time(lambda: pipeline.solve(theta), repeats)
+        _, result = median_time(lambda: pipeline.solve(theta), repeats, before=before)
     except TmpcError as error:
         return {"status": "failed", "certified": False, "error": str(error)}
     timing = result.timing
@@ -301,6 +320,14 @@ def _instance_rows(ctx: _Context, i: int, repeats: int) -> list[dict[str, Any]]:
     rows["tmpc"] = _pipeline_row(ctx.pipeline, theta, z_star, objective, repeats)
     rows["oracle"] = _pipeline_row(ctx.oracle, theta, z_star, objective, repeats)
     rows["kkt"] = _pipeline_row(ctx.analytic, theta, z_star, objective, repeats)
+    if ctx.analytic_hot is not None:
+        hot = ctx.analytic_hot
+        previous_qp = hot.qp.instantiate(ctx.thetas[i - 1])
+
+        def restore() -> None:  # the workspace as the previous instance left it
+            hot.hot_workspace.solve(previous_qp)
+
+        rows["kkt_hot"] = _pipeline_row(hot, theta, z_star, objective, repeats, before=restore)
     tmpc = rows["tmpc"]
     if "t_reduced_adapter" in tmpc:
         accepted = tmpc["path"] == "reduced"
@@ -412,10 +439,12 @@ def run(args: argparse.Namespace) -> int:
 
     print(format_table(pd.read_csv(args.out / "speedups.csv")))
     uncertified = ~sweep["certified"].astype(bool)
-    accelerated = int((uncertified & sweep["method"].isin(["tmpc", "oracle", "kkt"])).sum())
+    accelerated = int(
+        (uncertified & sweep["method"].isin(["tmpc", "oracle", "kkt", "kkt_hot"])).sum()
+    )
     plain = int((uncertified & sweep["method"].isin(["full", "full_warm", "full_hot"])).sum())
     print(
-        f"uncertified answers of TransformerMPC (tmpc, oracle, kkt): {accelerated}; "
+        f"uncertified answers of TransformerMPC (tmpc, oracle, kkt, kkt_hot): {accelerated}; "
         f"failures of the plain solvers (full, full_warm, full_hot): {plain}"
     )
     return 0

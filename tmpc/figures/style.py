@@ -31,6 +31,7 @@ COLOURS: dict[str, str] = {
     "tmpc": "#ff7f0e",
     "oracle": "#2ca02c",
     "kkt": "#9467bd",
+    "kkt_hot": "#e377c2",
     "paper": "#d62728",
     "ideal": "#8c564b",
 }

@@ -122,6 +122,7 @@ def _end_to_end_series(block: pd.DataFrame) -> list[_Series]:
         "tmpc": _TMPC_LABEL,
         "oracle": "oracle active set (bound)",
         "kkt": "analytic KKT path",
+        "kkt_hot": "analytic, hot fallback",
     }
     series = []
     for method, label in names.items():

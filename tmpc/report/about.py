@@ -67,7 +67,7 @@ def summary_section(ctx: ReportContext) -> list[str]:
             )  # fmt: skip
     sweep = ctx.csv("sweep.csv")
     if sweep is not None:
-        pipeline = sweep[sweep["method"].isin(("tmpc", "oracle", "kkt"))]
+        pipeline = sweep[sweep["method"].isin(("tmpc", "oracle", "kkt", "kkt_hot"))]
         bad = int((~certified(pipeline)).sum())
         rows.append(
             [
@@ -95,6 +95,9 @@ def _fastest_rows(speedups: pd.DataFrame) -> list[list[str]]:
     for robot, best in fastest(speedups).items():
         (full_solver, full), (hot_solver, hot) = best["full"], best["full_hot"]
         (tmpc_solver, tmpc), (kkt_solver, kkt) = best["tmpc"], best["kkt"]
+        hot_solver_kkt, hot_kkt = best["kkt_hot"]
+        if np.isfinite(hot_kkt) and not hot_kkt >= kkt:
+            kkt_solver, kkt = f"{hot_solver_kkt}, hot fallback", hot_kkt
         hot_text = f"; over {hot_solver} hot {times(hot / tmpc)} / {times(hot / kkt)}"
         rows.append(
             [f"end to end over the fastest plain solver, {robot}", "(not compared)",

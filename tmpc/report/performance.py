@@ -19,7 +19,7 @@ from tmpc.report.context import ReportContext, certified, ms, number, pct, table
 
 __all__ = ["nmpc_section", "no_loss_section"]
 
-_PIPELINE_METHODS = ("tmpc", "oracle", "kkt")
+_PIPELINE_METHODS = ("tmpc", "oracle", "kkt", "kkt_hot")
 
 
 def _sweep_lines(sweep: pd.DataFrame) -> list[str]:

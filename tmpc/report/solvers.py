@@ -146,14 +146,15 @@ def _best(block: pd.DataFrame, column: str) -> tuple[str, float]:
 def fastest(speedups: pd.DataFrame) -> dict[str, dict[str, tuple[str, float]]]:
     """Per robot, the backend and mean time (s) of the fastest cell of each method.
 
-    Keys of the inner mapping: ``full``, ``full_hot``, ``tmpc``, ``oracle``, ``kkt``.
+    Keys of the inner mapping: ``full``, ``full_hot``, ``tmpc``, ``oracle``, ``kkt``,
+    ``kkt_hot``.
     """
     best = {}
     for robot in ordered(speedups["robot"], ROBOTS):
         block = speedups[speedups["robot"] == robot]
         best[robot] = {
             method: _best(block, f"mean_{method}")
-            for method in ("full", "full_hot", "tmpc", "oracle", "kkt")
+            for method in ("full", "full_hot", "tmpc", "oracle", "kkt", "kkt_hot")
         }
     return best
 
@@ -168,12 +169,13 @@ def fastest_section(ctx: ReportContext) -> list[str]:
     for robot, best in fastest(speedups).items():
         (full_solver, full), (hot_solver, hot) = best["full"], best["full_hot"]
         (tmpc_solver, tmpc), (oracle_solver, oracle) = best["tmpc"], best["oracle"]
-        kkt_solver, kkt = best["kkt"]
+        (kkt_solver, kkt), (kkt_hot_solver, kkt_hot) = best["kkt"], best["kkt_hot"]
         rows.append(
             [robot, f"{full_solver} {ms(full)}", f"{hot_solver} {ms(hot)}",
              f"{tmpc_solver} {ms(tmpc)}", times(full / tmpc), times(hot / tmpc),
              f"{oracle_solver} {ms(oracle)}", times(full / oracle), f"{kkt_solver} {ms(kkt)}",
-             times(full / kkt), times(hot / kkt)]
+             times(full / kkt), times(hot / kkt), f"{kkt_hot_solver} {ms(kkt_hot)}",
+             times(full / kkt_hot), times(hot / kkt_hot)]
         )  # fmt: skip
     return [
         *lines,
@@ -181,7 +183,9 @@ def fastest_section(ctx: ReportContext) -> list[str]:
         "authors recommend inside an MPC loop. Per robot, the fastest plain full solve (end to "
         "end: build + solve), cold and with the backend's persistent workspace (`full_hot`), "
         "against TransformerMPC end to end with its best backend (times in ms; × over the "
-        "fastest cold full, and over the fastest hot full where marked):",
+        "fastest cold full, and over the fastest hot full where marked; `kkt_hot` is the "
+        "analytic path falling back to the full QP in the persistent workspace, started from "
+        "the predicted working set):",
         "",
         *table(
             [
@@ -194,6 +198,9 @@ def fastest_section(ctx: ReportContext) -> list[str]:
                 "best oracle",
                 "× cold",
                 "best kkt",
+                "× cold",
+                "× hot",
+                "best kkt_hot",
                 "× cold",
                 "× hot",
             ],

@@ -93,7 +93,8 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
     second = []
     for solver, row in block.iterrows():
         uncertified = sum(
-            int(row.get(f"failures_{m}", 0) or 0) for m in ("tmpc", "oracle", "kkt", "tmpc_paper")
+            int(np.nan_to_num(float(row.get(f"failures_{m}", 0) or 0)))
+            for m in ("tmpc", "oracle", "kkt", "kkt_hot", "tmpc_paper")
         )
         second.append(
             [solver, ms(row.get("mean_full")), ms(row.get("mean_full_warm")),
@@ -101,7 +102,8 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
              times(row.get("speedup_full_hot")), ms(row.get("mean_tmpc")),
              times(row.get("speedup_tmpc")), ms(row.get("mean_oracle")),
              times(row.get("speedup_oracle")), ms(row.get("mean_kkt")),
-             times(row.get("speedup_kkt")), pct(row.get("tmpc_over_oracle")), uncertified]
+             times(row.get("speedup_kkt")), ms(row.get("mean_kkt_hot")),
+             times(row.get("speedup_kkt_hot")), pct(row.get("tmpc_over_oracle")), uncertified]
         )  # fmt: skip
     return [
         "The paper's accounting (solver time only; times in ms):",
@@ -114,12 +116,13 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
         ),
         "End to end (times in ms; × is the speedup over `full`; `full_hot` is the backend's "
         "persistent workspace where it has one — DAQP's `Model`, qpOASES' hot start — and "
-        "blank otherwise; tmpc/oracle is how close the learned predictor comes to the true "
+        "blank otherwise, as is `kkt_hot`, the analytic path falling back to that workspace; "
+        "tmpc/oracle is how close the learned predictor comes to the true "
         "active set):",
         "",
         *table(
             ["solver", "full", "full_warm", "×", "full_hot", "×", "tmpc", "×", "oracle", "×",
-             "kkt", "×", "oracle/tmpc", "uncertified"],
+             "kkt", "×", "kkt_hot", "×", "oracle/tmpc", "uncertified"],
             second,
             "l",
         ),
