@@ -51,9 +51,10 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
-#: Folders of generated outputs: a reproduction rewrites them while it runs, so
-#: their changes do not make the *code* of a commit dirty.
-OUTPUT_FOLDERS = ("results", "figures", "paper", "data", "models", "runs")
+#: Paths of generated outputs: a reproduction rewrites them while it runs (the
+#: README's headline included), so their changes do not make the *code* of a
+#: commit dirty.
+OUTPUT_FOLDERS = ("results", "figures", "paper", "data", "models", "runs", "README.md")
 
 
 def git_commit() -> str:
