@@ -201,11 +201,7 @@ class TransformerMPC:
         if answer is not None and self.config.polish and self.config.solver not in EXACT_HOT:
             # qpOASES' hot start can end at its regularised Hessian's optimum (|Δz| ~ 1e-4
             # on Atlas, yet certified): polish to the exact KKT point, kept if it certifies.
-            start = time.perf_counter()
-            working = answer[3].active | (answer[1] > self.tolerances.strong)
-            polished = polish_working_set(qp, working, self.tolerances, kkt=self._kkt)
-            timing.polish += time.perf_counter() - start
-            answer = polished if polished is not None else answer
+            answer = self._polish(qp, *answer, timing)
         if answer is None:  # the cold full solve decides (and raises if it cannot certify)
             hot_time = timing.full
             result = self._solve_full(qp, predicted, warm_x, 0, 0, timing, 0.0)
@@ -416,6 +412,18 @@ class TransformerMPC:
         """The exact KKT point on the answer's active set, when polishing applies and certifies."""
         if not self.config.polish or self.config.solver in ACTIVE_SET_SOLVERS:
             return x, y, y_eq, certificate
+        return self._polish(qp, x, y, y_eq, certificate, timing)
+
+    def _polish(
+        self,
+        qp: QP,
+        x: FloatArray,
+        y: FloatArray,
+        y_eq: FloatArray | None,
+        certificate: Certificate,
+        timing: Timing,
+    ) -> Answer:
+        """The exact KKT point on the answer's active set if it certifies, else the answer."""
         start = time.perf_counter()
         working = certificate.active | (y > self.tolerances.strong)
         polished = polish_working_set(qp, working, self.tolerances, kkt=self._kkt)
@@ -456,20 +464,7 @@ class TransformerMPC:
         x, y, q, h, certificate = fused
         if not certificate.optimal:
             return None, QP.trusted(self.qp.P, q, self.qp.G, h, None, None, self.qp.rows)
-        result = Result(
-            x=x,
-            y=y,
-            y_eq=None,
-            path="analytic",
-            kept=active,
-            predicted=predicted,
-            rounds=0,
-            iterations=0,
-            timing=timing,
-            certificate=certificate,
-            reduced_solve_time=timing.solve,
-        )
-        return result, None
+        return _analytic_result(x, y, None, certificate, active, predicted, timing), None
 
     def _try_analytic(
         self,
@@ -492,19 +487,32 @@ class TransformerMPC:
         timing.verify = time.perf_counter() - start
         if not certificate.optimal:
             return None
-        return Result(
-            x=x,
-            y=y,
-            y_eq=y_eq,
-            path="analytic",
-            kept=active,
-            predicted=predicted,
-            rounds=0,
-            iterations=0,
-            timing=timing,
-            certificate=certificate,
-            reduced_solve_time=timing.solve,
-        )
+        return _analytic_result(x, y, y_eq, certificate, active, predicted, timing)
+
+
+def _analytic_result(
+    x: FloatArray,
+    y: FloatArray,
+    y_eq: FloatArray | None,
+    certificate: Certificate,
+    active: BoolArray,
+    predicted: BoolArray,
+    timing: Timing,
+) -> Result:
+    """The :class:`Result` of an accepted analytic answer (no solver iterations)."""
+    return Result(
+        x=x,
+        y=y,
+        y_eq=y_eq,
+        path="analytic",
+        kept=active,
+        predicted=predicted,
+        rounds=0,
+        iterations=0,
+        timing=timing,
+        certificate=certificate,
+        reduced_solve_time=timing.solve,
+    )
 
 
 def certificate_active(qp: QP, x: FloatArray, tolerances: Tolerances) -> BoolArray:

@@ -67,9 +67,20 @@ from tmpc.config import apply_overrides, from_dict, load_yaml, to_dict
 from tmpc.errors import ConfigError, DataNotFoundError, TmpcError
 from tmpc.provenance import write_run_info
 
-__all__ = ["METHODS", "SweepConfig", "add_arguments", "run", "run_sweep"]
+__all__ = [
+    "METHODS",
+    "PIPELINE_METHODS",
+    "PLAIN_METHODS",
+    "SweepConfig",
+    "add_arguments",
+    "run",
+    "run_sweep",
+]
 
 METHODS = ("full", "full_warm", "full_hot", "tmpc", "tmpc_paper", "oracle", "kkt", "kkt_hot")
+#: Methods that run the plain backend, and those that run TransformerMPC (and must certify).
+PLAIN_METHODS = ("full", "full_warm", "full_hot")
+PIPELINE_METHODS = ("tmpc", "oracle", "kkt", "kkt_hot")
 
 #: Version of the timing protocol; stored blocks of another version are re-measured.
 #: 2: a pipeline row's breakdown is the median repeat's; ``full_hot`` starts from the
@@ -214,9 +225,9 @@ def _time_full(
     theta: np.ndarray,
     warm: Any,
     repeats: int,
-    previous: np.ndarray | None = None,
+    previous_qp: Any = None,
 ) -> tuple[float, Any]:
-    """Median time of the plain full solve; hot (persistent workspace) when ``previous``.
+    """Median time of the plain full solve; hot (persistent workspace) when ``previous_qp``.
 
     A hot solve starts from the workspace the previous test instance left
     (re-solved untimed before every repeat), never from this instance's own
@@ -227,8 +238,7 @@ def _time_full(
     adapter = ctx.pipeline.adapter
     settings = ctx.pipeline.settings
     qp = ctx.pipeline.qp.instantiate(theta)
-    hot = previous is not None
-    previous_qp = ctx.pipeline.qp.instantiate(previous) if hot else None
+    hot = previous_qp is not None
 
     def call() -> Any:
         instance = ctx.pipeline.qp.instantiate(theta)
@@ -313,16 +323,17 @@ def _instance_rows(ctx: _Context, i: int, repeats: int) -> list[dict[str, Any]]:
     warm = WarmStart(x=warm_x) if warm_x is not None else None
     seconds, (solution_w, certificate_w) = _time_full(ctx, theta, warm, repeats)
     rows["full_warm"] = _full_row(solution_w, certificate_w, seconds, z_star, objective)
+    # hot methods start from the workspace of the previous test instance (the last one
+    # before the first); instances share P, G, so any hot workspace accepts this QP
+    previous_qp = ctx.pipeline.qp.instantiate(ctx.thetas[i - 1])
     if ctx.sequence is not None:
-        previous = ctx.thetas[i - 1]  # the last test instance before the first one
-        seconds, (solution_h, certificate_h) = _time_full(ctx, theta, None, repeats, previous)
+        seconds, (solution_h, certificate_h) = _time_full(ctx, theta, None, repeats, previous_qp)
         rows["full_hot"] = _full_row(solution_h, certificate_h, seconds, z_star, objective)
     rows["tmpc"] = _pipeline_row(ctx.pipeline, theta, z_star, objective, repeats)
     rows["oracle"] = _pipeline_row(ctx.oracle, theta, z_star, objective, repeats)
     rows["kkt"] = _pipeline_row(ctx.analytic, theta, z_star, objective, repeats)
     if ctx.analytic_hot is not None:
         hot = ctx.analytic_hot
-        previous_qp = hot.qp.instantiate(ctx.thetas[i - 1])
 
         def restore() -> None:  # the workspace as the previous instance left it
             hot.hot_workspace.solve(previous_qp)
@@ -439,12 +450,10 @@ def run(args: argparse.Namespace) -> int:
 
     print(format_table(pd.read_csv(args.out / "speedups.csv")))
     uncertified = ~sweep["certified"].astype(bool)
-    accelerated = int(
-        (uncertified & sweep["method"].isin(["tmpc", "oracle", "kkt", "kkt_hot"])).sum()
-    )
-    plain = int((uncertified & sweep["method"].isin(["full", "full_warm", "full_hot"])).sum())
+    accelerated = int((uncertified & sweep["method"].isin(PIPELINE_METHODS)).sum())
+    plain = int((uncertified & sweep["method"].isin(PLAIN_METHODS)).sum())
     print(
-        f"uncertified answers of TransformerMPC (tmpc, oracle, kkt, kkt_hot): {accelerated}; "
-        f"failures of the plain solvers (full, full_warm, full_hot): {plain}"
+        f"uncertified answers of TransformerMPC ({', '.join(PIPELINE_METHODS)}): {accelerated}; "
+        f"failures of the plain solvers ({', '.join(PLAIN_METHODS)}): {plain}"
     )
     return 0

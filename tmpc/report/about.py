@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from tmpc import paper
+from tmpc.bench.sweep import PIPELINE_METHODS
 from tmpc.errors import TmpcError
 from tmpc.figures.inputs import ROBOTS, ordered
 from tmpc.figures.learning import reduction_values
@@ -67,7 +68,7 @@ def summary_section(ctx: ReportContext) -> list[str]:
             )  # fmt: skip
     sweep = ctx.csv("sweep.csv")
     if sweep is not None:
-        pipeline = sweep[sweep["method"].isin(("tmpc", "oracle", "kkt", "kkt_hot"))]
+        pipeline = sweep[sweep["method"].isin(PIPELINE_METHODS)]
         bad = int((~certified(pipeline)).sum())
         rows.append(
             [

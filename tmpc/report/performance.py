@@ -13,13 +13,12 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from tmpc.bench.sweep import PIPELINE_METHODS
 from tmpc.figures import NMPC_STEM, stem
 from tmpc.figures.inputs import ROBOTS, SOLVERS, ordered
 from tmpc.report.context import ReportContext, certified, ms, number, pct, table, times
 
 __all__ = ["nmpc_section", "no_loss_section"]
-
-_PIPELINE_METHODS = ("tmpc", "oracle", "kkt", "kkt_hot")
 
 
 def _sweep_lines(sweep: pd.DataFrame) -> list[str]:
@@ -32,7 +31,7 @@ def _sweep_lines(sweep: pd.DataFrame) -> list[str]:
              number(good["dz"].max()) if "dz" in good else "–",
              number(good["objective_gap"].max()) if "objective_gap" in good else "–"]
         )  # fmt: skip
-    pipeline = sweep[sweep["method"].isin(_PIPELINE_METHODS)]
+    pipeline = sweep[sweep["method"].isin(PIPELINE_METHODS)]
     uncertified = int((~certified(pipeline)).sum())
     return [
         f"**The sweep.** {int(ok.sum())} of {len(sweep)} timed answers are certified "

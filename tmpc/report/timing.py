@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from tmpc import paper
+from tmpc.bench.sweep import PIPELINE_METHODS
 from tmpc.figures import stem
 from tmpc.figures.inputs import PAPER_FIGURE, ROBOT_LABELS, ROBOTS, SOLVERS, ordered
 from tmpc.report.context import ReportContext, certified, ms, pct, table, times
@@ -94,7 +95,7 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
     for solver, row in block.iterrows():
         uncertified = sum(
             int(np.nan_to_num(float(row.get(f"failures_{m}", 0) or 0)))
-            for m in ("tmpc", "oracle", "kkt", "kkt_hot", "tmpc_paper")
+            for m in (*PIPELINE_METHODS, "tmpc_paper")
         )
         second.append(
             [solver, ms(row.get("mean_full")), ms(row.get("mean_full_warm")),
