@@ -5,11 +5,11 @@
 #   ./reproduce.sh --smoke    the reduced run CI does (configs/smoke.yaml), outputs in runs/smoke
 #   ./reproduce.sh --force sweep figures report    rerun stages even if up to date
 #
-# Finished stages are skipped on a rerun unless their inputs changed (see tmpc/reproduce.py).
+# Finished stages are skipped on a rerun unless their inputs changed (see tmpc/cli/reproduce.py).
 set -euo pipefail
 cd "$(dirname "$0")"
 if [ -z "${VIRTUAL_ENV:-}" ] && [ -f .venv/bin/activate ]; then
     . .venv/bin/activate
 fi
 export MPLBACKEND=Agg
-exec python -m tmpc.reproduce "$@"
+exec python -m tmpc.cli reproduce "$@"

@@ -1,5 +1,5 @@
-"""Build of tmpc's C++ extensions: the qpOASES binding (``tmpc.solvers._qpoases``)
-and the hot-path kernels of the execution loop (``tmpc._kernels``, no dependency).
+"""Build of tmpc's C++ extensions: the qpOASES binding (``tmpc.solvers.qpoases_binding._qpoases``)
+and the hot-path kernels of the execution loop (``tmpc.qp._kernels``, no dependency).
 
 All metadata lives in ``pyproject.toml``; this file only declares the C++
 extension, compiled against the libqpOASES and headers that ``cmeel-qpoases``
@@ -10,7 +10,7 @@ into its isolated build environment (``[build-system] requires``), so
 At run time the library is the one of the *installed* cmeel-qpoases (the build
 environment is deleted after the build): ``tmpc/solvers/qpoases_.py`` loads it
 before importing the extension, and the extension also carries the relative
-run path ``$ORIGIN/../../cmeel.prefix/lib`` that finds it in a regular
+run path ``$ORIGIN/../../../cmeel.prefix/lib`` that finds it in a regular
 (non-editable) install.
 """
 
@@ -55,12 +55,12 @@ def find_cmeel_prefix() -> Path:
 def qpoases_extension() -> Pybind11Extension:
     prefix = find_cmeel_prefix()
     return Pybind11Extension(
-        "tmpc.solvers._qpoases",
-        ["tmpc/solvers/qpoases_ext.cpp"],
+        "tmpc.solvers.qpoases_binding._qpoases",
+        ["tmpc/solvers/qpoases_binding/qpoases_ext.cpp"],
         include_dirs=[str(prefix / "include")],
         library_dirs=[str(prefix / "lib")],
         libraries=["qpOASES"],
-        runtime_library_dirs=["$ORIGIN/../../cmeel.prefix/lib"],
+        runtime_library_dirs=["$ORIGIN/../../../cmeel.prefix/lib"],
         extra_compile_args=["-O3"],
         cxx_std=17,
     )
@@ -68,18 +68,18 @@ def qpoases_extension() -> Pybind11Extension:
 
 def kernels_extension() -> Pybind11Extension:
     return Pybind11Extension(
-        "tmpc._kernels",
-        ["tmpc/_kernels.cpp"],
+        "tmpc.qp._kernels",
+        ["tmpc/qp/kernels_ext.cpp"],
         extra_compile_args=["-O3", "-fopenmp-simd"],
         cxx_std=17,
     )
 
 
 def forward_extension() -> Pybind11Extension:
-    # The deployed forward of the Π^c / Π^w transformers (tmpc/models/deploy.py).
+    # The deployed forward of the Π^c / Π^w transformers (tmpc/learn/deploy.py).
     return Pybind11Extension(
-        "tmpc.models._forward",
-        ["tmpc/models/forward_ext.cpp"],
+        "tmpc.learn._forward",
+        ["tmpc/learn/forward_ext.cpp"],
         extra_compile_args=["-O3"],
         cxx_std=17,
     )

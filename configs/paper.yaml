@@ -1,5 +1,5 @@
 # The full reproduction (./reproduce.sh): every number in results/, figures/ and paper/.
-# Each section's keys are the options of the stage's command (see tmpc/reproduce.py);
+# Each section's keys are the options of the stage's command (see tmpc/cli/reproduce.py);
 # changing a section reruns that stage and every stage that reads its outputs.
 mode: full
 robots: [upkie, crazyflie, atlas]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from tmpc.qp import QP
+from tmpc.qp.program import QP
 
 
 @dataclass(frozen=True)

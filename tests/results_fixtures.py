@@ -1,10 +1,10 @@
 """Small synthetic results folders, shaped like the real ones, for the figure and report tests.
 
 :func:`write_results` writes every input of ``tmpc figures`` / ``tmpc report``
-into a folder: a sweep frame with the columns of :mod:`tmpc.bench.sweep`
-(summarised by the real :func:`tmpc.bench.speedups.speedup_table`), a
-closed-loop frame as :mod:`tmpc.bench.closed_loop` writes it, ``accuracy.csv``
-through :func:`tmpc.models.metrics.write_accuracy_csv`, a small ``nmpc.csv``
+into a folder: a sweep frame with the columns of :mod:`tmpc.experiments.sweep`
+(summarised by the real :func:`tmpc.experiments.speedups.speedup_table`), a
+closed-loop frame as :mod:`tmpc.experiments.closed_loop` writes it, ``accuracy.csv``
+through :func:`tmpc.learn.metrics.write_accuracy_csv`, a small ``nmpc.csv``
 with :data:`tmpc.nmpc.experiment.COLUMNS`, inference and solver tables,
 ``run.json`` files and minimal dataset cards. The numbers are made up but
 exact, so tests can check that they come back in the outputs.
@@ -194,7 +194,7 @@ def nmpc_frame() -> pd.DataFrame:
 
 def inference_frame() -> pd.DataFrame:
     """``inference.csv``: the transformer per robot, 20 µs at batch 1."""
-    from tmpc.bench.inference import COLUMNS
+    from tmpc.experiments.inference import COLUMNS
 
     rows = [
         dict.fromkeys(COLUMNS, 1)
@@ -207,7 +207,7 @@ def inference_frame() -> pd.DataFrame:
 
 def solvers_frame() -> pd.DataFrame:
     """``solvers.csv``: three problems, two repeats; ECOS fails on P0 (a known exception)."""
-    from tmpc.bench.solvers import COLUMNS
+    from tmpc.experiments.conformance import COLUMNS
 
     rows = []
     for solver in SOLVERS:
@@ -243,8 +243,8 @@ def card(robot: str) -> dict:
 
 def write_results(folder: Path, data: Path | None = None) -> Path:
     """Every input of the figures and the report into ``folder`` (cards into ``data``)."""
-    from tmpc.bench.speedups import speedup_table
-    from tmpc.models.metrics import write_accuracy_csv
+    from tmpc.experiments.speedups import speedup_table
+    from tmpc.learn.metrics import write_accuracy_csv
     from tmpc.provenance import write_run_info
 
     folder.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,4 @@
-"""The timing discipline shared by the benchmarks (:mod:`tmpc.bench.timing`)."""
+"""The timing discipline shared by the benchmarks (:mod:`tmpc.experiments.clock`)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from tmpc.bench.timing import median_time, single_thread
+from tmpc.experiments.clock import median_time, single_thread
 
 
 def test_median_time_returns_the_result_of_the_median_call() -> None:

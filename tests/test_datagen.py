@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 import toy_robot
 
-from tmpc.certificate import certify
-from tmpc.cli import main
-from tmpc.datacard import active_set_statistics
-from tmpc.datachunks import chunk_seed, plan_chunks
-from tmpc.datagen import GenerationConfig, RobotSpec, generate
-from tmpc.dataset import ARRAYS, EXTRA_ARRAYS, load_arrays, load_dataset, write_chunk
+from tmpc.cli.main import main
+from tmpc.datasets.card import active_set_statistics
+from tmpc.datasets.chunks import chunk_seed, plan_chunks
+from tmpc.datasets.generate import generate
+from tmpc.datasets.spec import GenerationConfig, RobotSpec
+from tmpc.datasets.store import ARRAYS, EXTRA_ARRAYS, load_arrays, load_dataset, write_chunk
 from tmpc.errors import ConfigError, SolverNotAvailableError
+from tmpc.qp.certificate import certify
 
 TOY = RobotSpec("toy_robot:load")
 
@@ -67,7 +68,7 @@ def test_stored_instances_are_certified_optima(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("solver", ["piqp", "cvxopt"])
 def test_labels_do_not_depend_on_the_solver(tmp_path: Path, solver: str) -> None:
-    # without tmpc.polish a few of these 200 interior-point answers get other labels
+    # without tmpc.qp.polish a few of these 200 interior-point answers get other labels
     generate(TOY, tmp_path / "daqp", config(n=200, chunk_size=100), quiet=True)
     generate(TOY, tmp_path / solver, config(n=200, chunk_size=100, solver=solver), quiet=True)
     exact, other = load_dataset(tmp_path / "daqp"), load_dataset(tmp_path / solver)

@@ -10,12 +10,12 @@ import pandas as pd
 import pytest
 from results_fixtures import closed_loop_frame, write_results
 
-from tmpc.cli import main
+from tmpc.cli.main import main
 from tmpc.errors import DataNotFoundError
-from tmpc.figures import Inputs, draw_all, stem
-from tmpc.figures.closed_loop import moving_states
-from tmpc.figures.learning import reduction_values
-from tmpc.figures.timing import speedup_label
+from tmpc.outputs.figures import Inputs, draw_all, stem
+from tmpc.outputs.figures.learning import reduction_values
+from tmpc.outputs.figures.solve_times import speedup_label
+from tmpc.outputs.figures.trajectories import moving_states
 
 EXPECTED = [
     "fig1_times_upkie",

@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 import tmpc.robots
-from tmpc.certificate import _residuals_numpy, certify
 from tmpc.errors import InvalidProblemError
-from tmpc.kernels import AVAILABLE, compiled
-from tmpc.qp import QP
-from tmpc.qpbenchmark import load_problem, problem_names
-from tmpc.solvers.twosided import to_two_sided, to_two_sided_numpy
+from tmpc.qp.certificate import _residuals_numpy, certify
+from tmpc.qp.kernels import AVAILABLE, compiled
+from tmpc.qp.program import QP
+from tmpc.qp.qpbenchmark import load_problem, problem_names
+from tmpc.qp.twosided import to_two_sided, to_two_sided_numpy
 
-pytestmark = pytest.mark.skipif(not AVAILABLE, reason="tmpc._kernels is not built")
+pytestmark = pytest.mark.skipif(not AVAILABLE, reason="tmpc.qp._kernels is not built")
 
 
 def sample_qps() -> list[QP]:

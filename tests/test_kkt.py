@@ -11,9 +11,10 @@ from tmpc.errors import (
     SingularKKTError,
     WrongActiveSetError,
 )
-from tmpc.qp import QP, ParametricQP
+from tmpc.qp.kkt import KKTFactorization, affine_kkt_map, solve_kkt
+from tmpc.qp.parametric import ParametricQP
+from tmpc.qp.program import QP
 from tmpc.solvers import solve
-from tmpc.solvers.kkt import KKTFactorization, affine_kkt_map, solve_kkt
 
 
 def test_true_active_set_reproduces_the_optimum(named_qp) -> None:
@@ -106,7 +107,7 @@ def test_factorization_is_reusable(named_qps) -> None:
 
 
 def _mpc_problems() -> list[str]:
-    from tmpc.qpbenchmark import problem_names
+    from tmpc.qp.qpbenchmark import problem_names
 
     try:
         names = problem_names()
@@ -117,7 +118,7 @@ def _mpc_problems() -> list[str]:
 
 @pytest.mark.parametrize("problem", _mpc_problems())
 def test_true_active_set_on_mpc_problems(problem) -> None:
-    from tmpc.qpbenchmark import load_problem
+    from tmpc.qp.qpbenchmark import load_problem
 
     qp = load_problem(problem)
     full = solve(qp, "daqp")

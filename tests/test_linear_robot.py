@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tmpc.errors import ConfigError
-from tmpc.mpc import LinearMPC
+from tmpc.mpc.linear_mpc import LinearMPC
 from tmpc.robots.linear import LinearRobot
 from tmpc.solvers import solve
 

@@ -10,17 +10,23 @@ import numpy as np
 import pytest
 
 from tmpc.errors import CheckpointError, ConfigError, DataNotFoundError, InvalidParameterError
-from tmpc.models import TransformerPredictor, compiled_available, load_predictor
-from tmpc.models.deploy import load_torch_model
-from tmpc.models.fit import TrainConfig
-from tmpc.models.synthetic import double_integrator_dataset
-from tmpc.models.trainers import ModelsConfig, TrainingData, accuracy_rows, train_model
-from tmpc.models.transformer import TransformerConfig
+from tmpc.learn.deploy import (
+    TransformerPredictor,
+    compiled_available,
+    load_predictor,
+    load_torch_model,
+)
+from tmpc.learn.synthetic import double_integrator_dataset
+from tmpc.learn.training.fitting import TrainConfig
+from tmpc.learn.training.settings import ModelsConfig
+from tmpc.learn.training.suite import accuracy_rows, train_model
+from tmpc.learn.training.training_data import TrainingData
+from tmpc.learn.transformer import TransformerConfig
 
 torch = pytest.importorskip("torch")
 
 BACKENDS = ["numpy", pytest.param("compiled", marks=pytest.mark.skipif(
-    not compiled_available(), reason="extension tmpc.models._forward not built"))]  # fmt: skip
+    not compiled_available(), reason="extension tmpc.learn._forward not built"))]  # fmt: skip
 SMALL = TransformerConfig(d_model=16, n_heads=2, n_layers=1, d_feedforward=32, dropout=0.0)
 SMALL_C = replace(SMALL, linear_skip=True, coupling=True)
 FAST = TrainConfig(epochs=12, batch_size=64, patience=12)

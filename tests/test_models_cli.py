@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tmpc.cli import main
+from tmpc.cli.main import main
+from tmpc.cli.train import load_config
 from tmpc.errors import ConfigError
-from tmpc.models import load_pipeline_parts
-from tmpc.models.train import load_config
+from tmpc.learn.deploy import load_pipeline_parts
 
 pytest.importorskip("torch")
 
@@ -24,7 +24,8 @@ classifier_training: {batch_size: 64}
 
 @pytest.fixture(scope="module")
 def workspace(tmp_path_factory) -> Path:
-    from tmpc.datagen import GenerationConfig, generate
+    from tmpc.datasets.generate import generate
+    from tmpc.datasets.spec import GenerationConfig
 
     root = tmp_path_factory.mktemp("cli")
     config = GenerationConfig(n=200, chunk_size=100, fallback_solvers=())

@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 
 from tmpc.errors import CheckpointError, ConfigError
-from tmpc.models.baselines import BaselineConfig, fit_baseline
-from tmpc.models.features import ProblemSpec, Standardizer, standardized_map, unconstrained_maps
-from tmpc.models.metrics import (
+from tmpc.learn.baselines import BaselineConfig, fit_baseline
+from tmpc.learn.features import ProblemSpec, Standardizer, standardized_map, unconstrained_maps
+from tmpc.learn.metrics import (
     active_set_metrics,
     coverage_threshold,
     warm_start_metrics,
     write_accuracy_csv,
 )
-from tmpc.models.synthetic import DOUBLE_INTEGRATOR_TOKENS, double_integrator_qp
+from tmpc.learn.synthetic import DOUBLE_INTEGRATOR_TOKENS, double_integrator_qp
 
 TRUE = np.array([[1, 0, 0, 0], [0, 1, 1, 0], [0, 0, 0, 0]], dtype=bool)
 

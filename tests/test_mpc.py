@@ -6,10 +6,11 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from tmpc.certificate import certify
 from tmpc.errors import InvalidParameterError, InvalidProblemError
-from tmpc.mpc import LinearMPC, lqr
-from tmpc.qp import QP
+from tmpc.mpc.linear_mpc import LinearMPC
+from tmpc.mpc.lqr import lqr
+from tmpc.qp.certificate import certify
+from tmpc.qp.program import QP
 from tmpc.solvers.daqp_ import DaqpAdapter
 
 

@@ -9,9 +9,9 @@ import pytest
 from numpy.typing import ArrayLike, NDArray
 
 import tmpc.robots
+from tmpc.control.loop import PipelineConfig, TransformerMPC
 from tmpc.errors import ConfigError, InvalidParameterError
-from tmpc.models.predictor import KeepAllPredictor, OraclePredictor, Predictor
-from tmpc.pipeline import PipelineConfig, TransformerMPC
+from tmpc.learn.predictor import KeepAllPredictor, OraclePredictor, Predictor
 from tmpc.solvers import SOLVERS, solve
 
 ROBOTS = ("upkie", "crazyflie", "atlas")
@@ -196,10 +196,10 @@ def test_analytic_cache_reuses_solution_maps() -> None:
 
 @pytest.mark.parametrize("robot_name", ROBOTS)
 def test_fused_analytic_call_equals_building_and_certifying(robot_name: str) -> None:
-    from tmpc.analytic import AnalyticSolver
-    from tmpc.certificate import PROFILES, certify
+    from tmpc.qp.analytic import AnalyticSolver
+    from tmpc.qp.certificate import PROFILES, certify
 
-    pytest.importorskip("tmpc._kernels")
+    pytest.importorskip("tmpc.qp._kernels")
     robot, thetas, solutions = reference(robot_name)
     analytic = AnalyticSolver(robot.qp)
     rng = np.random.default_rng(3)
@@ -228,10 +228,10 @@ def test_fused_analytic_call_equals_building_and_certifying(robot_name: str) -> 
 
 
 def test_fused_analytic_call_rejects_non_finite_theta() -> None:
-    from tmpc.analytic import AnalyticSolver
-    from tmpc.certificate import PROFILES
+    from tmpc.qp.analytic import AnalyticSolver
+    from tmpc.qp.certificate import PROFILES
 
-    pytest.importorskip("tmpc._kernels")
+    pytest.importorskip("tmpc.qp._kernels")
     robot, thetas, solutions = reference("upkie")
     analytic = AnalyticSolver(robot.qp)
     active = solutions[0].certificate.active

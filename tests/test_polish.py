@@ -1,12 +1,12 @@
-"""Tests of active-set polishing (tmpc.polish) on QPs with known optima."""
+"""Tests of active-set polishing (tmpc.qp.polish) on QPs with known optima."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from tmpc.certificate import Tolerances, certify
-from tmpc.polish import ambiguous_rows, polish
-from tmpc.qp import QP
+from tmpc.qp.certificate import Tolerances, certify
+from tmpc.qp.polish import ambiguous_rows, polish
+from tmpc.qp.program import QP
 from tmpc.solvers import Solution
 
 #: Loose dual and gap bounds, as an interior-point answer may just meet them.

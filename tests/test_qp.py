@@ -1,4 +1,4 @@
-"""tmpc.qp, tmpc.certificate, tmpc.solvers.twosided and tmpc.config on tiny known cases."""
+"""tmpc.qp.program, tmpc.qp.certificate, tmpc.qp.twosided and tmpc.config on tiny known cases."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tmpc.certificate import PROFILES, Tolerances, certify
 from tmpc.config import (
     apply_overrides,
     data_dir,
@@ -25,9 +24,12 @@ from tmpc.errors import (
     InvalidProblemError,
     NonConvexError,
 )
-from tmpc.qp import QP, ParametricQP, RowMetadata, find_row_pairs
+from tmpc.qp.certificate import PROFILES, Tolerances, certify
+from tmpc.qp.parametric import ParametricQP
+from tmpc.qp.program import QP
+from tmpc.qp.rows import RowMetadata, find_row_pairs
+from tmpc.qp.twosided import to_two_sided
 from tmpc.solvers.support import signed_multipliers
-from tmpc.solvers.twosided import to_two_sided
 
 # --- QP validation -----------------------------------------------------------------------
 

@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from tmpc.errors import ConfigError, DataNotFoundError, SolverNotAvailableError
-from tmpc.qp import QP, certify
-from tmpc.qpbenchmark import load_problem, problem_names
+from tmpc.qp.certificate import certify
+from tmpc.qp.program import QP
+from tmpc.qp.qpbenchmark import load_problem, problem_names
+from tmpc.qp.solution import Solution, WarmStart
 from tmpc.solvers import CERTIFY_TOLERANCES, base
-from tmpc.solvers.base import WarmStart, get_adapter
+from tmpc.solvers.base import get_adapter
 from tmpc.solvers.qpoases_ import QpoasesAdapter, QpoasesSequence
 from tmpc.solvers.qpoases_binding import hotstart_limits, load_extension, to_qpoases
 
@@ -22,11 +24,11 @@ def settings(**overrides: Any) -> dict[str, Any]:
     return {**QpoasesAdapter.default_settings, **overrides}
 
 
-def solve(qp: QP, warm_start: WarmStart | None = None, **overrides: Any) -> base.Solution:
+def solve(qp: QP, warm_start: WarmStart | None = None, **overrides: Any) -> Solution:
     return QpoasesAdapter().solve(qp, warm_start, settings(**overrides))
 
 
-def assert_certified(qp: QP, solution: base.Solution, tol: Any = TOL) -> None:
+def assert_certified(qp: QP, solution: Solution, tol: Any = TOL) -> None:
     assert solution.status == "optimal", solution.raw_status
     certificate = certify(qp, solution.x, solution.y, tol, y_eq=solution.y_eq)
     assert certificate.optimal, certificate.failures()

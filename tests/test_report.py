@@ -10,9 +10,9 @@ import pytest
 from results_fixtures import write_results
 
 from tmpc import paper
-from tmpc.cli import main
-from tmpc.report import SECTION_TITLES, build_report
-from tmpc.report.context import ms, pct, table, times
+from tmpc.cli.main import main
+from tmpc.outputs.report import SECTION_TITLES, build_report
+from tmpc.outputs.report.context import ms, pct, table, times
 
 FIGURES = ("fig1_times_upkie", "closed_loop_atlas", "fig3_reduction", "fig6_accuracy")
 

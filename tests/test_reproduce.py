@@ -10,7 +10,7 @@ from typing import Any
 import pandas as pd
 import pytest
 
-from tmpc import reproduce
+from tmpc.cli import reproduce
 from tmpc.config import REPO_ROOT, load_yaml
 from tmpc.errors import ConfigError, TmpcError
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 import tmpc.robots
-from tmpc.certificate import certify
 from tmpc.config import reference_file
 from tmpc.errors import ConfigError, DataNotFoundError, InvalidParameterError
-from tmpc.mpc import lqr
-from tmpc.qp import QP
+from tmpc.mpc.lqr import lqr
+from tmpc.qp.certificate import certify
+from tmpc.qp.program import QP
 from tmpc.robots import ROBOTS, Robot, load
 from tmpc.robots.atlas import JOINTS
 from tmpc.robots.atlas_dynamics import build_tree

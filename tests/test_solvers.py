@@ -21,7 +21,7 @@ from tmpc.errors import (
     SolverNotAvailableError,
     UnboundedProblemError,
 )
-from tmpc.qp import QP
+from tmpc.qp.program import QP
 from tmpc.solvers import (
     CERTIFY_TOLERANCES,
     CONFORMANCE_EXCEPTIONS,
@@ -86,7 +86,7 @@ def test_named_fixture_optimum(solver, named_qp, request) -> None:
 
 
 def _conformance_names() -> list[str]:
-    from tmpc.qpbenchmark import problem_names
+    from tmpc.qp.qpbenchmark import problem_names
 
     try:
         return problem_names()
@@ -101,7 +101,7 @@ CONFORMANCE = _conformance_names()
 @pytest.mark.parametrize("problem", CONFORMANCE)
 @pytest.mark.parametrize("solver", ALL)
 def test_conformance(solver, problem, request) -> None:
-    from tmpc.qpbenchmark import load_problem
+    from tmpc.qp.qpbenchmark import load_problem
 
     _require(solver)
     _expect_exception(request, solver, problem)
@@ -230,7 +230,7 @@ def test_daqp_true_working_set_saves_iterations(named_qp) -> None:
 @pytest.mark.skipif(not CONFORMANCE, reason="qpbenchmark MPC data not found (TMPC_DATA_DIR)")
 @pytest.mark.parametrize("problem", ["LIPMWALK0", "LIPMWALK5", "WHLIPBAL0", "WHLIPBAL1"])
 def test_daqp_true_working_set_on_mpc(problem) -> None:
-    from tmpc.qpbenchmark import load_problem
+    from tmpc.qp.qpbenchmark import load_problem
 
     qp = load_problem(problem)
     cold = solve(qp, "daqp")
@@ -279,7 +279,7 @@ def test_backends_are_silent() -> None:
     """HiGHS's banner (first instance of a process) and OSQP's polishing note stay quiet."""
     script = (
         "import numpy as np\n"
-        "from tmpc.qp import QP\n"
+        "from tmpc.qp.program import QP\n"
         "from tmpc.solvers import solve, available_solvers\n"
         "qp = QP(np.eye(2), -np.ones(2), np.eye(2), np.full(2, 5.0))\n"  # no active row
         "for name in available_solvers():\n"

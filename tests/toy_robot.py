@@ -38,9 +38,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from tmpc.config import apply_overrides
-from tmpc.qp import QP, ParametricQP, RowMetadata
+from tmpc.qp.parametric import ParametricQP
+from tmpc.qp.program import QP
+from tmpc.qp.rows import RowMetadata
+from tmpc.qp.solution import STATUS_OPTIMAL, Solution, WarmStart
 from tmpc.robots.base import ParameterLayout, Robot
-from tmpc.solvers.base import STATUS_OPTIMAL, Solution, SolverAdapter, WarmStart, register
+from tmpc.solvers.base import SolverAdapter, register
 
 
 @dataclass(frozen=True)

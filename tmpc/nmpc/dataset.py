@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.certificate import PROFILES
 from tmpc.config import to_dict
 from tmpc.errors import ConfigError, DataNotFoundError
 from tmpc.nmpc.problem import NMPCProblem, Scene
 from tmpc.nmpc.sampling import ScenarioConfig, sample_scene
 from tmpc.nmpc.solve import NMPCSolver
 from tmpc.nmpc.verify import certify_nmpc
+from tmpc.qp.certificate import PROFILES
 
 __all__ = ["DatasetConfig", "NMPCDataset", "generate_dataset", "load_dataset", "save_dataset"]
 

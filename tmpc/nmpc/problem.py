@@ -92,7 +92,7 @@ class NMPCConfig:
     beta:
         β [1/m²], sharpness of the log-sum-exp merge (:mod:`tmpc.nmpc.obstacles.lse`).
     tolerances:
-        Name of the :data:`tmpc.certificate.PROFILES` entry used to verify answers
+        Name of the :data:`tmpc.qp.certificate.PROFILES` entry used to verify answers
         (feasibility in m², stationarity, complementarity).
     restart:
         When IPOPT fails from the zero-input rollout, solve once more from the
@@ -135,7 +135,7 @@ class NMPCConfig:
                 raise ConfigError(f"NMPCConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not self.safety_margin >= 0:
             raise ConfigError(f"NMPCConfig.safety_margin must be >= 0, got {self.safety_margin}")
-        from tmpc.certificate import PROFILES
+        from tmpc.qp.certificate import PROFILES
 
         if self.tolerances not in PROFILES:
             raise ConfigError(

@@ -39,10 +39,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.certificate import PROFILES, Tolerances
 from tmpc.nmpc.nlp import base_functions
 from tmpc.nmpc.problem import NX, NMPCProblem, Scene
 from tmpc.nmpc.solve import NMPCSolution
+from tmpc.qp.certificate import PROFILES, Tolerances
 
 __all__ = ["NMPCCertificate", "certify_nmpc", "violated_obstacles"]
 

@@ -55,7 +55,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from tmpc.config import DATA_DIR_ENV, data_dir
 from tmpc.errors import ConfigError, DataNotFoundError, InvalidParameterError
-from tmpc.qp import ParametricQP, RowMetadata
+from tmpc.qp.parametric import ParametricQP
+from tmpc.qp.rows import RowMetadata
 from tmpc.robots.base import ParameterLayout, Robot
 
 if TYPE_CHECKING:

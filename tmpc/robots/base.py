@@ -1,7 +1,7 @@
 """What every robot provides: its parametric QP, samplers, layout and simulator.
 
 A :class:`Robot` wraps one MPC problem of the paper. ``robot.qp`` is the
-:class:`~tmpc.qp.ParametricQP` whose parameter θ the datasets sample and the
+:class:`~tmpc.qp.parametric.ParametricQP` whose parameter θ the datasets sample and the
 models read; ``robot.layout`` says what each entry of θ is (and how entries
 group into transformer tokens); ``robot.simulate`` closes the loop on the
 robot's own dynamics (nonlinear where it has them).
@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import ConfigError, InvalidParameterError
-from tmpc.qp import ParametricQP
+from tmpc.qp.parametric import ParametricQP
 
 __all__ = ["ClosedLoop", "Controller", "ParameterLayout", "Robot"]
 

@@ -25,7 +25,7 @@ Rodrigues parameters :math:`φ = q_v / q_w`; the inputs are
 :math:`Δu = u - u_h`. At 20, 50 and 100 Hz this reproduces TinyMPC's published
 matrices (``tests/test_robots.py``).
 
-**MPC** (:class:`~tmpc.mpc.LinearMPC`, condensed): TinyMPC's hover weights
+**MPC** (:class:`~tmpc.mpc.linear_mpc.LinearMPC`, condensed): TinyMPC's hover weights
 (``Q``, ``R``), horizon 10, terminal cost the LQR cost-to-go (TinyMPC's cached
 ``P∞``), input limits :math:`Δu \in [-u_h, 1 - u_h]` (motor commands in
 [0, 1]) and the state box :math:`|x_i| \le 5`. θ = (x0, hover position):
@@ -44,7 +44,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import ConfigError, InvalidParameterError
-from tmpc.mpc import LinearMPC, lqr
+from tmpc.mpc.linear_mpc import LinearMPC
+from tmpc.mpc.lqr import lqr
 from tmpc.robots.base import ParameterLayout, Robot
 from tmpc.robots.rigid import (
     attitude_jacobian,

@@ -1,6 +1,6 @@
 r"""Your own linear MPC as a tmpc robot: :class:`LinearRobot`.
 
-Wrap a :class:`~tmpc.mpc.LinearMPC` and a box of initial states, and the rest
+Wrap a :class:`~tmpc.mpc.linear_mpc.LinearMPC` and a box of initial states, and the rest
 of tmpc works on it unchanged: ``tmpc data --robot my_module:factory``,
 ``tmpc train``, :class:`tmpc.TransformerMPC`. The parameter is
 
@@ -14,7 +14,7 @@ Samples are uniform in the boxes ``[initial_state_low, initial_state_high]``
 and ``[target_low, target_high]``.
 
 >>> import numpy as np
->>> from tmpc.mpc import LinearMPC
+>>> from tmpc.mpc.linear_mpc import LinearMPC
 >>> from tmpc.robots.linear import LinearRobot
 >>> dt = 0.1
 >>> mpc = LinearMPC(np.array([[1, dt], [0, 1]]), np.array([[dt**2 / 2], [dt]]),
@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import ConfigError, InvalidParameterError
-from tmpc.mpc import LinearMPC
+from tmpc.mpc.linear_mpc import LinearMPC
 from tmpc.robots.base import ParameterLayout, Robot
 
 __all__ = ["LinearRobot", "LinearRobotConfig"]
@@ -64,7 +64,7 @@ class LinearRobotConfig:
 
 
 class LinearRobot(Robot):
-    """A :class:`~tmpc.mpc.LinearMPC` with a sampler and its own linear simulator.
+    """A :class:`~tmpc.mpc.linear_mpc.LinearMPC` with a sampler and its own linear simulator.
 
     Parameters
     ----------

@@ -52,7 +52,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import ConfigError, InvalidParameterError
-from tmpc.mpc import LinearMPC
+from tmpc.mpc.linear_mpc import LinearMPC
 from tmpc.robots.base import ParameterLayout, Robot
 from tmpc.robots.rigid import rk4
 

@@ -5,7 +5,7 @@
 >>> solution.x, solution.y, solution.certificate.optimal  # doctest: +SKIP
 
 ``solve`` validates the warm start, calls the adapter, then checks the KKT
-conditions of the answer with :func:`tmpc.qp.certify` at the solver's
+conditions of the answer with :func:`tmpc.qp.certificate.certify` at the solver's
 tolerance (:data:`CERTIFY_TOLERANCES`). A status flag alone is never trusted.
 """
 
@@ -14,25 +14,24 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from tmpc.certificate import PROFILES, Tolerances, certify
 from tmpc.errors import (
     InfeasibleProblemError,
     SolverFailedError,
     TmpcError,
     UnboundedProblemError,
 )
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.certificate import PROFILES, Tolerances, certify
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
     STATUS_UNCERTIFIED,
     Solution,
-    SolverAdapter,
     WarmStart,
-    registered,
 )
+from tmpc.solvers.base import SolverAdapter, registered
 from tmpc.solvers.base import get_adapter as _get_registered_adapter
 
 __all__ = [

@@ -25,18 +25,17 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
     Solution,
-    SolverAdapter,
     WarmStart,
-    register,
 )
+from tmpc.solvers.base import SolverAdapter, register
 from tmpc.solvers.support import diagnosed, upper_csc
 
 _STATUS = {

@@ -3,7 +3,7 @@
 DAQP solves ``min ½xᵀHx + fᵀx`` s.t. ``blower <= A x <= bupper``, where the
 first ``ms`` entries of the bounds are simple bounds on ``x[:ms]``. tmpc's
 one-sided rows are merged back into that form by
-:func:`tmpc.solvers.twosided.to_two_sided` (simple bounds, two-sided general
+:func:`tmpc.qp.twosided.to_two_sided` (simple bounds, two-sided general
 rows); equality rows are general constraints with ``sense = 5``.
 
 A :class:`~tmpc.solvers.WarmStart` working set becomes ``sense`` flags
@@ -21,19 +21,18 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
     Solution,
-    SolverAdapter,
     WarmStart,
-    register,
 )
-from tmpc.solvers.twosided import TwoSidedForm, to_two_sided
+from tmpc.qp.twosided import TwoSidedForm, to_two_sided
+from tmpc.solvers.base import SolverAdapter, register
 
 DAQP_INF = 1e30
 SENSE_ACTIVE = 1
@@ -140,7 +139,7 @@ class DaqpSequence:
     This is how DAQP is meant to run inside an MPC loop (``daqp.Model``: set
     up once, then ``update`` the vectors and solve). The first :meth:`solve`,
     and any solve whose matrices or row structure differ from the previous
-    QP's (compared by identity: the QPs of one :class:`~tmpc.qp.ParametricQP`
+    QP's (compared by identity: the QPs of one :class:`~tmpc.qp.parametric.ParametricQP`
     share them), runs ``setup``; every other solve only updates ``q``, the
     limits and, with a working-set guess, ``sense`` — otherwise DAQP starts
     from the previous working set. Answers are raw, like

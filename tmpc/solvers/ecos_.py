@@ -47,18 +47,17 @@ import scipy.linalg
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
     Solution,
-    SolverAdapter,
     WarmStart,
-    register,
 )
+from tmpc.solvers.base import SolverAdapter, register
 from tmpc.solvers.support import diagnosed
 
 #: Eigenvalues below this times the largest are treated as zero in ``F``.

@@ -2,7 +2,7 @@ r"""HiGHS (active-set QP solver), called directly through ``highspy``.
 
 HiGHS solves ``min ½xᵀQx + cᵀx`` s.t. ``L <= A x <= U``, ``l <= x <= u`` with
 the Hessian's lower triangle in CSC. tmpc's one-sided rows go in the
-two-sided form (:func:`tmpc.solvers.twosided.to_two_sided`: single-variable
+two-sided form (:func:`tmpc.qp.twosided.to_two_sided`: single-variable
 rows become column bounds, ``±g`` pairs one ranged row), equalities are rows
 with ``L = U = b``. Setting ``form="one_sided"`` passes ``G z <= h`` as it is
 instead (for comparisons): measured setup + solve on one thread over
@@ -11,7 +11,7 @@ qpbenchmark's MPC problems, the two-sided form is faster (median WHLIPBAL
 
 Duals: HiGHS's row and column duals are ``≤ 0`` when an upper limit binds
 (``c + Qx - Aᵀρ - κ = 0``), so the signed multipliers in the DAQP convention
-of :class:`~tmpc.solvers.twosided.TwoSidedForm` are ``-ρ`` and ``-κ``.
+of :class:`~tmpc.qp.twosided.TwoSidedForm` are ``-ρ`` and ``-κ``.
 
 Warm start (checked with highspy 1.16.0): ``setSolution`` alone is ignored
 by the QP solver (same iteration count); the QP solver hot-starts only when
@@ -42,18 +42,18 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
     Solution,
-    SolverAdapter,
     WarmStart,
-    register,
 )
+from tmpc.qp.twosided import TwoSidedForm, to_two_sided
+from tmpc.solvers.base import SolverAdapter, register
 from tmpc.solvers.support import (
     crossed_solution,
     diagnosed,
@@ -62,7 +62,6 @@ from tmpc.solvers.support import (
     pop_form,
     silenced,
 )
-from tmpc.solvers.twosided import TwoSidedForm, to_two_sided
 
 #: Relative slack under which a constraint counts as tight at the warm-start point.
 TIGHT_TOLERANCE = 1e-9

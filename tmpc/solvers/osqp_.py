@@ -2,7 +2,7 @@ r"""OSQP (ADMM), called directly through ``osqp.OSQP`` (an extra solver).
 
 OSQP solves ``min ½xᵀPx + qᵀx`` s.t. ``l <= A x <= u`` with ``P``'s upper
 triangle in CSC. tmpc passes the two-sided form
-(:func:`tmpc.solvers.twosided.to_two_sided`, simple bounds as identity rows
+(:func:`tmpc.qp.twosided.to_two_sided`, simple bounds as identity rows
 since OSQP has no separate bounds) followed by the equality rows with
 ``l = u = b``; ``form="one_sided"`` passes ``G z <= h`` with ``l = -inf``
 (measured setup + solve on one thread: about as fast on LIPMWALK and WHLIPBAL,
@@ -37,18 +37,18 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
     Solution,
-    SolverAdapter,
     WarmStart,
-    register,
 )
+from tmpc.qp.twosided import to_two_sided
+from tmpc.solvers.base import SolverAdapter, register
 from tmpc.solvers.support import (
     bounds_as_rows,
     crossed_solution,
@@ -59,7 +59,6 @@ from tmpc.solvers.support import (
     silenced,
     upper_csc,
 )
-from tmpc.solvers.twosided import to_two_sided
 
 #: OSQP's ``status_polish`` when no active row was found (nothing to polish).
 POLISH_NOT_NEEDED = 2

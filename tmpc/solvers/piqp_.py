@@ -2,7 +2,7 @@ r"""PIQP (proximal interior point), called directly through ``piqp.DenseSolver``
 
 PIQP solves ``min ½xᵀPx + cᵀx`` s.t. ``A x = b``, ``h_l <= G x <= h_u``,
 ``x_l <= x <= x_u`` natively, so tmpc's rows go in the two-sided form
-(:func:`tmpc.solvers.twosided.to_two_sided`); ``form="one_sided"`` passes
+(:func:`tmpc.qp.twosided.to_two_sided`); ``form="one_sided"`` passes
 ``G z <= h`` with ``h_l = -inf`` instead (for comparisons). Measured over
 qpbenchmark's MPC problems (setup + solve, one thread), the two-sided form is
 faster: WHLIPBAL 0.16 against 0.33 ms, QUADCMPC 50 against 59 ms (dense
@@ -29,18 +29,18 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
     Solution,
-    SolverAdapter,
     WarmStart,
-    register,
 )
+from tmpc.qp.twosided import to_two_sided
+from tmpc.solvers.base import SolverAdapter, register
 from tmpc.solvers.support import (
     crossed_solution,
     diagnosed,
@@ -49,7 +49,6 @@ from tmpc.solvers.support import (
     upper_csc,
     use_sparse,
 )
-from tmpc.solvers.twosided import to_two_sided
 
 
 def _status_map(piqp: Any) -> dict[Any, str]:

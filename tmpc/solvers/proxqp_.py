@@ -3,7 +3,7 @@ r"""ProxQP (proximal augmented Lagrangian, ProxSuite), called directly.
 ProxQP's dense backend solves ``min ½xᵀHx + gᵀx`` s.t. ``A x = b``,
 ``l <= C x <= u`` and, when built with ``box_constraints=True``,
 ``l_box <= x <= u_box`` — the two-sided form of
-:func:`tmpc.solvers.twosided.to_two_sided`, which the adapter passes
+:func:`tmpc.qp.twosided.to_two_sided`, which the adapter passes
 (``form="one_sided"`` passes ``G z <= h`` with ``l = -inf`` instead, for
 comparisons; measured setup + solve on one thread, two-sided is faster:
 WHLIPBAL 0.30 against 0.46 ms, QUADCMPC 43 against 108 ms, LIPMWALK 0.18
@@ -39,18 +39,18 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_OPTIMAL,
     STATUS_UNBOUNDED,
     Solution,
-    SolverAdapter,
     WarmStart,
-    register,
 )
+from tmpc.qp.twosided import TwoSidedForm, to_two_sided
+from tmpc.solvers.base import SolverAdapter, register
 from tmpc.solvers.support import (
     bounds_as_rows,
     crossed_solution,
@@ -61,7 +61,6 @@ from tmpc.solvers.support import (
     signed_multipliers,
     use_sparse,
 )
-from tmpc.solvers.twosided import TwoSidedForm, to_two_sided
 
 
 def _status_map(proxqp: Any) -> dict[Any, str]:

@@ -38,19 +38,18 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from tmpc.certificate import PROFILES, certify
 from tmpc.errors import SolverNotAvailableError
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.certificate import PROFILES, certify
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_OPTIMAL,
     Solution,
-    SolverAdapter,
     WarmStart,
-    register,
 )
+from tmpc.solvers.base import SolverAdapter, register
 from tmpc.solvers.qpoases_binding import (
     EXTENSION,
     INSTALL_HINT,
@@ -211,7 +210,7 @@ class QpoasesSequence:
     solve runs ``QProblem::hotstart`` with the new ``q, h, b``: it starts from
     the previous optimal working set, reuses its factorisation, ignores
     ``warm_start`` and reports ``warm_start_used = True``. Answers are raw,
-    like :meth:`QpoasesAdapter.solve`: certify them with :func:`tmpc.qp.certify`.
+    like :meth:`QpoasesAdapter.solve`: certify them with :func:`tmpc.qp.certificate.certify`.
     Not thread-safe: one sequence per thread.
 
     Parameters

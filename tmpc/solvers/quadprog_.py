@@ -25,16 +25,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from tmpc.qp import QP
-from tmpc.solvers.base import (
-    STATUS_FAILED,
-    STATUS_INFEASIBLE,
-    STATUS_OPTIMAL,
-    Solution,
-    SolverAdapter,
-    WarmStart,
-    register,
-)
+from tmpc.qp.program import QP
+from tmpc.qp.solution import STATUS_FAILED, STATUS_INFEASIBLE, STATUS_OPTIMAL, Solution, WarmStart
+from tmpc.solvers.base import SolverAdapter, register
 from tmpc.solvers.support import diagnosed
 
 

@@ -6,8 +6,8 @@
 * :func:`csc` / :func:`upper_csc` / :func:`lower_csc` — SciPy CSC matrices in
   the layout each backend wants.
 * :func:`signed_multipliers` — per-row duals ``y >= 0`` folded back into the
-  signed multipliers of a :class:`~tmpc.solvers.twosided.TwoSidedForm`, the
-  inverse of :meth:`~tmpc.solvers.twosided.TwoSidedForm.row_duals`, for dual
+  signed multipliers of a :class:`~tmpc.qp.twosided.TwoSidedForm`, the
+  inverse of :meth:`~tmpc.qp.twosided.TwoSidedForm.row_duals`, for dual
   warm starts.
 * :func:`diagnose_failure` / :func:`diagnosed` — for backends that cannot
   tell an infeasible or unbounded QP from a numerical failure (CVXOPT's
@@ -34,15 +34,15 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from tmpc.errors import ConfigError
-from tmpc.qp import QP
-from tmpc.solvers.base import (
+from tmpc.qp.program import QP
+from tmpc.qp.solution import (
     STATUS_FAILED,
     STATUS_INFEASIBLE,
     STATUS_MAX_ITER,
     STATUS_UNBOUNDED,
     Solution,
 )
-from tmpc.solvers.twosided import TwoSidedForm
+from tmpc.qp.twosided import TwoSidedForm
 
 __all__ = [
     "BACKENDS",

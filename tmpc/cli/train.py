@@ -1,0 +1,214 @@
+"""``tmpc train``: train Π^c, Π^w or a baseline on a dataset; write the accuracy table.
+
+::
+
+    tmpc train --robot crazyflie --model transformer --data data/crazyflie --out models/crazyflie
+    tmpc train --robot atlas --model all           # Π^c, Π^w, 5 baselines, 2 naive predictors
+
+Each model goes to its own folder ``<out>/<model>/`` (weights, configs, robot,
+dataset fingerprint, metrics, ``run.json``; :mod:`tmpc.learn.checkpoint`).
+The test-split metrics of every active-set model are merged into
+``<results>/accuracy.csv`` (one row per robot, model and threshold kind,
+:mod:`tmpc.learn.metrics`), with the provenance in
+``<results>/accuracy.run.json``. This is the command the reproduction script
+runs per robot (``--model all``). Same data, config and ``--seed``: same
+weights and the same table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from tmpc.config import apply_overrides, from_dict, load_yaml, to_dict
+from tmpc.errors import ConfigError
+from tmpc.learn.training.settings import MODELS, ModelsConfig, default_config, merge_fields
+
+__all__ = ["add_arguments", "load_config", "run", "train_robot", "up_to_date"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``tmpc train``."""
+    parser.add_argument("--robot", required=True, help="upkie, crazyflie or atlas")
+    parser.add_argument(
+        "--model",
+        default="transformer",
+        help=f"one of {', '.join(MODELS)}, a comma-separated list, or 'all' (default transformer)",
+    )
+    parser.add_argument("--data", type=Path, help="dataset folder (default data/ROBOT)")
+    parser.add_argument("--out", type=Path, help="models folder (default models/ROBOT)")
+    parser.add_argument(
+        "--results", type=Path, default=Path("results"), help="folder of accuracy.csv"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    parser.add_argument("--epochs", type=int, help="maximum epochs of both transformers")
+    parser.add_argument("--config", type=Path, help="YAML file with ModelsConfig fields")
+    parser.add_argument(
+        "--device", default="auto", help="auto (CUDA when present), cpu or cuda[:i] (default auto)"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--retrain",
+        action="store_true",
+        help="train every model again, even one whose folder is up to date",
+    )
+
+
+def load_config(
+    path: Path | None, epochs: int | None = None, robot: str | None = None
+) -> ModelsConfig:
+    """The robot's default :class:`ModelsConfig` updated by a YAML file, epochs overridden.
+
+    The YAML file may set any subset of the fields (nested mappings are merged
+    into the defaults of :func:`tmpc.learn.training.suite.default_config`).
+    """
+    values = to_dict(default_config(robot))
+    if path is not None:
+        values = merge_fields(values, load_yaml(path))
+    config = from_dict(ModelsConfig, values)
+    if epochs is not None:
+        if epochs <= 0:
+            raise ConfigError(f"--epochs must be positive, got {epochs}")
+        config = apply_overrides(
+            config,
+            {
+                "classifier_training": apply_overrides(
+                    config.classifier_training, {"epochs": epochs}
+                ),
+                "warm_start_training": apply_overrides(
+                    config.warm_start_training, {"epochs": epochs}
+                ),
+            },
+        )
+    return config
+
+
+def _models(text: str) -> list[str]:
+    names = list(MODELS) if text == "all" else [m.strip() for m in text.split(",") if m.strip()]
+    unknown = [m for m in names if m not in MODELS]
+    if unknown or not names:
+        raise ConfigError(
+            f"unknown model(s) {', '.join(unknown) or text!r}; choose from {', '.join(MODELS)} "
+            "or all"
+        )
+    return names
+
+
+def _summary(meta: dict[str, Any]) -> str:
+    name, seconds = f"{meta['robot']} {meta['name']}", meta.get("training_seconds", 0.0)
+    test = meta["metrics"]["test"]
+    if meta["kind"] == "warmstart":
+        return (
+            f"{name}: relative error {100 * test['relative_error_median']:.2f} % (median), "
+            f"max violation {test['max_violation_median']:.3g} (median), {seconds:.0f} s"
+        )
+    fixed, cov = test["0.5"], test["coverage"]
+    return (
+        f"{name}: exact {100 * fixed['exact_accuracy']:.1f} % (threshold 0.5) | coverage "
+        f"{100 * cov['coverage']:.2f} % at reduction {100 * cov['reduction']:.1f} % "
+        f"(threshold {cov['threshold']:.3g}, exact {100 * cov['exact_accuracy']:.1f} %) | "
+        f"{seconds:.0f} s"
+    )
+
+
+def up_to_date(
+    folder: Path, name: str, fingerprint: str, config: ModelsConfig, seed: int
+) -> dict[str, Any] | None:
+    """``model.json`` of ``folder`` when it holds model ``name`` trained as asked, else None.
+
+    A folder is up to date when its files match their checksums and it records
+    the same model, dataset fingerprint, seed, split seed and training config
+    (in ``run.json``). This is what lets an interrupted ``tmpc train --model
+    all`` resume without training the finished models again; a changed config
+    or dataset retrains. A corrupt folder is retrained, never trusted.
+    """
+    from tmpc.errors import TmpcError
+    from tmpc.learn.checkpoint import read_model_json
+
+    if not (folder / "model.json").exists() or not (folder / "run.json").exists():
+        return None
+    try:
+        meta = read_model_json(folder)
+        run = json.loads((folder / "run.json").read_text())
+    except (TmpcError, ValueError, UnicodeDecodeError):
+        return None
+    wanted = json.loads(json.dumps(to_dict(config), default=str))
+    same = (
+        meta.get("name") == name
+        and meta.get("dataset_fingerprint") == fingerprint
+        and meta.get("seed") == seed
+        and meta.get("split_seed") == config.split_seed
+        and isinstance(run, dict)
+        and run.get("config") == wanted
+    )
+    return meta if same else None
+
+
+def train_robot(
+    robot: str,
+    models: list[str],
+    data: Path,
+    out: Path,
+    results: Path | None,
+    config: ModelsConfig,
+    seed: int = 0,
+    device: str = "auto",
+    progress: bool = True,
+    retrain: bool = False,
+) -> list[dict[str, Any]]:
+    """Train ``models`` on the dataset ``data``; save under ``out``; merge the accuracy CSV.
+
+    A model whose folder is already :func:`up_to_date` is reused (its metrics
+    still enter the CSV) unless ``retrain``.
+    """
+    from tmpc.datasets.store import load_dataset
+    from tmpc.learn.metrics import write_accuracy_csv
+    from tmpc.learn.training.suite import accuracy_rows, train_model
+    from tmpc.learn.training.training_data import TrainingData
+    from tmpc.provenance import run_info
+
+    dataset = load_dataset(data)
+    if dataset.robot != robot:
+        raise ConfigError(
+            f"{data} holds a dataset of robot {dataset.robot!r}, not {robot!r}; pass "
+            f"--data data/{robot} or --robot {dataset.robot}"
+        )
+    training = TrainingData.build(dataset, split_seed=config.split_seed)
+    metas = []
+    for name in models:
+        meta = None if retrain else up_to_date(out / name, name, dataset.fingerprint, config, seed)
+        if meta is None:
+            meta = train_model(
+                name, training, config, seed=seed, out=out / name, device=device, progress=progress
+            )
+            print(_summary(meta), flush=True)
+        else:
+            print(f"{_summary(meta)} (up to date in {out / name}, reused)", flush=True)
+        metas.append(meta)
+        if results is not None and meta["kind"] != "warmstart":
+            write_accuracy_csv(accuracy_rows(meta), results / "accuracy.csv")
+    if results is not None:
+        results.mkdir(parents=True, exist_ok=True)
+        info = run_info(config, command="tmpc train", robot=robot, models=models, seed=seed)
+        (results / "accuracy.run.json").write_text(json.dumps(info, indent=2, default=str) + "\n")
+    return metas
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of ``tmpc train``."""
+    config = load_config(args.config, args.epochs, args.robot)
+    train_robot(
+        args.robot,
+        _models(args.model),
+        args.data or Path("data") / args.robot,
+        args.out or Path("models") / args.robot,
+        args.results,
+        config,
+        seed=args.seed,
+        device=args.device,
+        progress=not args.quiet,
+        retrain=args.retrain,
+    )
+    return 0

@@ -1,0 +1,214 @@
+"""``tmpc bench solvers``: qpbenchmark's 62 MPC problems with every solver, certified.
+
+Each (problem, solver) pair is solved ``--repeats`` times through
+:func:`tmpc.solvers.solve` (``check=False``) and every answer is certified at
+the solver's tolerance (:data:`tmpc.solvers.CERTIFY_TOLERANCES`). BLAS is
+pinned to one thread (``threadpoolctl``), each solver is warmed up on every
+problem family first (untimed), and times are the adapters' own
+``time.perf_counter`` measurements: ``setup_time`` (conversion and backend
+setup) and ``solve_time`` (the backend's solve call).
+
+Writes ``<out>/solvers.csv`` (tidy, one row per solve: problem, family,
+solver, repeat, status, certified, expected_failure, residuals, setup_time,
+solve_time, iterations, raw_status) and ``<out>/solvers_run/run.json``
+(config, commit, versions, CPU), and prints per solver: success rate
+(certified answers / solves), median and mean solve time and median setup
+time over the certified solves, median iterations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from tmpc.errors import ConfigError
+
+__all__ = ["COLUMNS", "add_arguments", "family_of", "run", "summarise"]
+
+COLUMNS = (
+    "problem",
+    "family",
+    "solver",
+    "repeat",
+    "status",
+    "certified",
+    "expected_failure",
+    "primal_residual",
+    "dual_residual",
+    "dual_sign",
+    "complementarity",
+    "duality_gap",
+    "setup_time",
+    "solve_time",
+    "iterations",
+    "warm_start_used",
+    "raw_status",
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``tmpc bench solvers``."""
+    parser.add_argument(
+        "--solvers", default="", help="comma-separated (default: the seven and installed extras)"
+    )
+    parser.add_argument(
+        "--problems", default="", help="comma-separated names or family prefixes (default: all)"
+    )
+    parser.add_argument("--repeats", type=int, default=5, help="timed solves per pair")
+    parser.add_argument("--out", type=Path, default=Path("results"), help="results folder")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def family_of(problem: str) -> str:
+    """``"WHLIPBAL7"`` → ``"WHLIPBAL"``."""
+    match = re.fullmatch(r"([A-Za-z_]+?)(\d*)", problem)
+    return match.group(1) if match else problem
+
+
+def _choose_solvers(requested: str) -> list[str]:
+    from tmpc.solvers import EXTRA_SOLVERS, SOLVERS, available_solvers
+
+    installed = available_solvers()
+    if not requested:
+        return [s for s in SOLVERS + EXTRA_SOLVERS if s in installed]
+    names = [s.strip() for s in requested.split(",") if s.strip()]
+    missing = [s for s in names if s not in installed]
+    if missing:
+        raise ConfigError(
+            f"--solvers: {', '.join(missing)} not available; installed: {', '.join(installed)}"
+        )
+    return names
+
+
+def _choose_problems(requested: str) -> list[str]:
+    from tmpc.qp.qpbenchmark import problem_names
+
+    names = problem_names()
+    if not requested:
+        return names
+    wanted = [w.strip() for w in requested.split(",") if w.strip()]
+    chosen = [n for n in names if any(n == w or family_of(n) == w for w in wanted)]
+    if not chosen:
+        raise ConfigError(f"--problems {requested!r} matches none of {', '.join(names[:5])}, ...")
+    return chosen
+
+
+def _record(problem: str, solver: str, repeat: int, solution: Any) -> dict[str, Any]:
+    from tmpc.solvers import CONFORMANCE_EXCEPTIONS
+
+    certificate = solution.certificate
+    residuals = dict.fromkeys(COLUMNS[7:12], float("nan"))
+    if certificate is not None:
+        residuals = {
+            "primal_residual": certificate.primal_residual,
+            "dual_residual": certificate.dual_residual,
+            "dual_sign": certificate.dual_sign,
+            "complementarity": certificate.complementarity,
+            "duality_gap": certificate.duality_gap,
+        }
+    return {
+        "problem": problem,
+        "family": family_of(problem),
+        "solver": solver,
+        "repeat": repeat,
+        "status": solution.status,
+        "certified": bool(solution.optimal),
+        "expected_failure": (solver, problem) in CONFORMANCE_EXCEPTIONS,
+        **residuals,
+        "setup_time": solution.setup_time,
+        "solve_time": solution.solve_time,
+        "iterations": solution.iterations,
+        "warm_start_used": solution.warm_start_used,
+        "raw_status": str(solution.raw_status),
+    }
+
+
+def _warm_up(solvers: list[str], problems: dict[str, Any]) -> None:
+    """Solve one problem of each family with each solver, untimed (imports, caches)."""
+    from tmpc.solvers import solve
+
+    first: dict[str, Any] = {}
+    for name, qp in problems.items():
+        first.setdefault(family_of(name), qp)
+    for solver in solvers:
+        for qp in first.values():
+            solve(qp, solver, check=False)
+
+
+def benchmark(
+    solvers: list[str], problems: list[str], repeats: int, progress: bool
+) -> list[dict[str, Any]]:
+    """One record per solve, for every (problem, solver, repeat)."""
+    from threadpoolctl import threadpool_limits
+    from tqdm import tqdm
+
+    from tmpc.qp.qpbenchmark import load_problem
+    from tmpc.solvers import solve
+
+    loaded = {name: load_problem(name) for name in problems}
+    records = []
+    with threadpool_limits(limits=1):
+        _warm_up(solvers, loaded)
+        bar = tqdm(total=len(problems) * len(solvers), disable=not progress, unit="pair")
+        for name, qp in loaded.items():
+            for solver in solvers:
+                for repeat in range(repeats):
+                    records.append(_record(name, solver, repeat, solve(qp, solver, check=False)))
+                bar.update()
+        bar.close()
+    return records
+
+
+def summarise(frame: Any) -> Any:
+    """Per solver: success rate, solve-time median and mean (certified solves), iterations."""
+    import pandas as pd
+
+    rows = []
+    for solver, group in frame.groupby("solver", sort=False):
+        good = group[group["certified"]]
+        pairs = group.groupby("problem")["certified"].all()
+        rows.append(
+            {
+                "solver": solver,
+                "success_rate": float(group["certified"].mean()),
+                "problems_certified": f"{int(pairs.sum())}/{pairs.size}",
+                "median_solve_ms": 1e3 * float(good["solve_time"].median()),
+                "mean_solve_ms": 1e3 * float(good["solve_time"].mean()),
+                "median_setup_ms": 1e3 * float(good["setup_time"].median()),
+                "median_iterations": float(good["iterations"].median()),
+                "known_exceptions": int(group.loc[group["repeat"] == 0, "expected_failure"].sum()),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the benchmark, write the CSV and ``run.json``, print the table."""
+    import pandas as pd
+
+    from tmpc.provenance import write_run_info
+
+    if args.repeats < 1:
+        raise ConfigError(f"--repeats must be >= 1, got {args.repeats}")
+    solvers = _choose_solvers(args.solvers)
+    problems = _choose_problems(args.problems)
+    progress = not args.quiet and sys.stderr.isatty()
+    records = benchmark(solvers, problems, args.repeats, progress)
+    frame = pd.DataFrame.from_records(records, columns=list(COLUMNS))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    frame.to_csv(out / "solvers.csv", index=False)
+    config = {"solvers": solvers, "problems": problems, "repeats": args.repeats}
+    write_run_info(out / "solvers_run", config, command="tmpc bench solvers", threads=1)
+    table = summarise(frame)
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    unexpected = frame[~frame["certified"] & ~frame["expected_failure"]]
+    if not unexpected.empty:
+        pairs = sorted(set(zip(unexpected["solver"], unexpected["problem"], strict=True)))
+        print(f"uncertified beyond the known exceptions: {pairs}", file=sys.stderr)
+    print(f"wrote {out / 'solvers.csv'} ({len(frame)} solves)")
+    return 0 if unexpected.empty else 1

@@ -1,0 +1,198 @@
+"""Report sections 4 and 5: "no loss in performance" and nonlinear MPC.
+
+Section 4 reads ``sweep.csv`` (certificates, ``|Δz|``, objective gaps),
+``closed_loop.csv`` (trajectory gaps, through
+:func:`tmpc.experiments.closed_loop.trajectory_gaps`) and ``solvers.csv`` (the
+conformance table); section 5 reads ``nmpc.csv`` through
+:func:`tmpc.experiments.nmpc.summarise` and embeds the figure ``tmpc bench nmpc``
+drew.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from tmpc.experiments.sweep import PIPELINE_METHODS
+from tmpc.outputs.figures import NMPC_STEM, stem
+from tmpc.outputs.report.context import ReportContext, certified, ms, number, pct, table, times
+from tmpc.outputs.schemas import ROBOTS, SOLVERS, ordered
+
+__all__ = ["nmpc_section", "no_loss_section"]
+
+
+def _sweep_lines(sweep: pd.DataFrame) -> list[str]:
+    ok = certified(sweep)
+    rows = []
+    for method, block in sweep.groupby("method", sort=False):
+        good = block[certified(block)]
+        rows.append(
+            [method, len(block), int((~certified(block)).sum()),
+             number(good["dz"].max()) if "dz" in good else "–",
+             number(good["objective_gap"].max()) if "objective_gap" in good else "–"]
+        )  # fmt: skip
+    pipeline = sweep[sweep["method"].isin(PIPELINE_METHODS)]
+    uncertified = int((~certified(pipeline)).sum())
+    return [
+        f"**The sweep.** {int(ok.sum())} of {len(sweep)} timed answers are certified "
+        f"optimal for the original QP; TransformerMPC, the oracle and the analytic path returned "
+        f"**{uncertified} uncertified answer{'' if uncertified == 1 else 's'}** (a pipeline "
+        "that cannot certify even the full QP raises instead of answering, and the sweep "
+        "records that as a failure row). Per "
+        "method, the largest distance to the dataset's optimum, Δz = ‖z − z*‖∞ / max(1, "
+        "‖z*‖∞), and the largest relative objective gap, over certified answers:",
+        "",
+        *table(["method", "answers", "uncertified", "max Δz", "max objective gap"], rows, "l"),
+    ]  # fmt: skip
+
+
+def _closed_loop_lines(ctx: ReportContext, frame: pd.DataFrame) -> list[str]:
+    from tmpc.experiments.closed_loop import trajectory_gaps
+
+    gaps = trajectory_gaps(frame)
+    rows = []
+    for robot in ordered(gaps["robot"], ROBOTS):
+        block = gaps[gaps["robot"] == robot]
+        rows.append(
+            [robot, len(block), number(block["max_state_gap"].max()),
+             ms(block["mean_time_full"].mean()), ms(block["mean_time_tmpc"].mean()),
+             times(block["mean_time_full"].mean() / block["mean_time_tmpc"].mean()),
+             pct(block["fraction_reduced"].mean())]
+        )  # fmt: skip
+    lines = [
+        "**Closed loop.** Each robot simulated on its own dynamics from the same initial states, "
+        "once with the full QP and once with TransformerMPC on the same backend "
+        "(`closed_loop.csv`). The trajectories agree to solver tolerance:",
+        "",
+        *table(
+            ["robot", "episodes", "max state gap", "full ms/step", "tmpc ms/step", "×",
+             "steps answered by the first reduced QP"],
+            rows,
+            "l",
+        ),
+    ]  # fmt: skip
+    for robot in ordered(gaps["robot"], ROBOTS):
+        lines += ctx.figure(stem("closed_loop", robot), f"{robot} closed loop")
+    return lines
+
+
+def _conformance_lines(frame: pd.DataFrame) -> list[str]:
+    from tmpc.experiments.conformance import COLUMNS, summarise
+
+    missing = [c for c in COLUMNS if c not in frame.columns]
+    if missing:
+        return [f"`solvers.csv` lacks the columns {', '.join(missing)}: regenerate it.", ""]
+    summary = summarise(frame).set_index("solver")
+    rows = [
+        [solver, summary.loc[solver, "problems_certified"],
+         pct(summary.loc[solver, "success_rate"]), number(summary.loc[solver, "median_solve_ms"]),
+         number(summary.loc[solver, "median_iterations"]),
+         int(summary.loc[solver, "known_exceptions"])]
+        for solver in ordered(summary.index, SOLVERS)
+    ]  # fmt: skip
+    return [
+        f"**Solver conformance.** Every backend on qpbenchmark's "
+        f"{frame['problem'].nunique()} MPC problems (`solvers.csv`), each answer certified by "
+        "tmpc's own KKT check (known exceptions: pairs listed in the tolerance table with "
+        "their reason):",
+        "",
+        *table(
+            ["solver", "problems certified", "solves certified", "median solve ms",
+             "median iterations", "known exceptions"],
+            rows,
+            "l",
+        ),
+    ]  # fmt: skip
+
+
+def no_loss_section(ctx: ReportContext) -> list[str]:
+    """Section 4: certified answers, equal optima, equal closed loops."""
+    lines = [
+        '## 4. "No loss in performance"',
+        "",
+        "The paper verifies the reduced solution against the original constraints and falls back "
+        "to the full MPC otherwise. tmpc checks more: the full KKT certificate of the original "
+        "QP (feasibility of every row, stationarity, dual sign, complementarity, duality gap), "
+        "with the reduced duals extended by zeros — the answer is then *the* optimum, not just "
+        "a feasible point.",
+        "",
+    ]
+    sweep = ctx.csv("sweep.csv")
+    lines += (
+        _sweep_lines(sweep) if sweep is not None else ctx.missing("sweep.csv", "tmpc bench sweep")
+    )
+    closed = ctx.csv("closed_loop.csv")
+    if closed is None:
+        lines += ctx.missing("closed_loop.csv", "tmpc bench closedloop")
+    else:
+        lines += _closed_loop_lines(ctx, closed)
+    solvers = ctx.csv("solvers.csv")
+    if solvers is None:
+        lines += ctx.missing("solvers.csv", "tmpc bench solvers")
+    else:
+        lines += _conformance_lines(solvers)
+    return lines
+
+
+def nmpc_section(ctx: ReportContext) -> list[str]:
+    """Section 5: the paper's NMPC claim (qualitative) beside ``nmpc.csv``."""
+    lines = [
+        "## 5. Nonlinear MPC and log-sum-exp merging (the paper's Section III-E)",
+        "",
+        "The paper claims, without a number, that TransformerMPC also accelerates nonlinear MPC, "
+        "and that the constraints left after removal can be merged into one log-sum-exp "
+        "constraint summed on the GPU. tmpc tests this on its own example (a unicycle among K "
+        "disc obstacles, IPOPT; notebook 07).",
+        "",
+    ]
+    frame = ctx.csv("nmpc.csv")
+    if frame is None:
+        return lines + ctx.missing("nmpc.csv", "tmpc bench nmpc")
+    from tmpc.experiments.nmpc import summarise
+
+    summary = summarise(frame)
+    columns = ["obstacles", "method", "device", "n", "median_ms", "speedup", "success_%",
+               "kkt_%", "kept", "worse_%", "better_%"]  # fmt: skip
+    present = [c for c in columns if c in summary.columns]
+    rows = [[_plain(row[c]) for c in present] for _, row in summary.iterrows()]
+    lines += [
+        *ctx.figure(NMPC_STEM, "NMPC time vs number of obstacles", "tmpc bench nmpc"),
+        *table(present, rows, "ll"),
+        *_nmpc_reasons(summary, ctx),
+    ]
+    return lines
+
+
+def _plain(value: object) -> str:
+    if isinstance(value, float | np.floating):
+        return f"{float(value):.4g}"
+    return str(value)
+
+
+def _nmpc_reasons(summary: pd.DataFrame, ctx: ReportContext) -> list[str]:
+    k = int(summary["obstacles"].max())
+    at_k = summary[summary["obstacles"] == k].set_index("method")
+
+    def get(method: str, column: str) -> float:
+        return float(at_k.loc[method, column]) if method in at_k.index else float("nan")
+
+    info = ctx.inputs.run_info("nmpc_run") or {}
+    gpu = (info.get("devices") or {}).get("cuda")
+    text = (
+        f"At K = {k} obstacles, learned removal answers {times(get('learned', 'speedup'))} "
+        f"faster than the full NMPC (mean times), with every answer feasible for all K obstacles "
+        f"and {pct(get('learned', 'kkt_%'), True)} of them KKT points of the full problem. "
+        f"Merging by log-sum-exp after removal gives {times(get('learned+lse', 'speedup'))}; "
+        f"only {pct(get('learned+lse', 'kkt_%'), True)} of merged answers are KKT points of the "
+        "full problem, because the merged set is strictly inside the original one (the paper "
+        "states the opposite inclusion; LSE_β ≥ max), which makes merged answers feasible but "
+        "conservative. The non-convex NMPC has several local optima, so objective gaps occur "
+        "both ways (worse_%, better_%)."
+    )
+    text += (
+        f" GPU: {gpu}."
+        if gpu
+        else " This run had no GPU, so the paper's GPU summation is "
+        "measured on the CPU only (the `-torch` methods)."
+    )
+    return [text, ""]

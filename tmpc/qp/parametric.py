@@ -1,0 +1,213 @@
+r"""Parametric quadratic programs: the family of QPs one MPC controller solves.
+
+A :class:`ParametricQP` is the family of QPs an MPC controller solves: ``P``,
+``G`` (and ``A``) are fixed, the vectors are affine in the parameter θ
+(initial state, reference, ...):
+
+.. math::
+
+    q(θ) = q_0 + Q_θ θ,\qquad h(θ) = h_0 + H_θ θ,\qquad b(θ) = b_0 + B_θ θ.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tmpc.errors import InvalidParameterError, InvalidProblemError
+from tmpc.qp.program import QP, as_matrix, check_convex
+from tmpc.qp.rows import RowMetadata
+
+__all__ = ["ParametricQP"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class ParametricQP:
+    r"""A family of QPs with fixed matrices and vectors affine in a parameter θ.
+
+    .. math::
+
+        \min_z \tfrac12 z^\top P z + (q_0 + Q_θ θ)^\top z
+        \quad\text{s.t.}\quad G z \le h_0 + H_θ θ,\; A z = b_0 + B_θ θ.
+
+    Parameters
+    ----------
+    P:
+        ``(n, n)`` fixed Hessian, symmetric positive semidefinite.
+    G:
+        ``(m, n)`` fixed one-sided inequality rows.
+    q0, q_theta:
+        ``(n,)`` and ``(n, d)``: the affine map θ ↦ q.
+    h0, h_theta:
+        ``(m,)`` and ``(m, d)``: the affine map θ ↦ h.
+    A, b0, b_theta:
+        ``(p, n)``, ``(p,)``, ``(p, d)``: equality rows and θ ↦ b, or ``None``.
+    rows:
+        Metadata of the ``m`` inequality rows.
+    name:
+        Short name for messages (e.g. the robot).
+    """
+
+    P: FloatArray
+    G: FloatArray
+    q0: FloatArray
+    q_theta: FloatArray
+    h0: FloatArray
+    h_theta: FloatArray
+    A: FloatArray | None = None
+    b0: FloatArray | None = None
+    b_theta: FloatArray | None = None
+    rows: RowMetadata = field(default=None)  # type: ignore[assignment]
+    name: str = "qp"
+
+    def __post_init__(self) -> None:
+        P = as_matrix(self.P, "P", (None, None))
+        n = P.shape[0]
+        if P.shape != (n, n):
+            raise InvalidProblemError(f"P has shape {P.shape}, expected a square (n, n) matrix")
+        check_convex(P)
+        q_theta = as_matrix(self.q_theta, "q_theta", (n, None))
+        d = q_theta.shape[1]
+        G = as_matrix(self.G, "G", (None, n))
+        m = G.shape[0]
+        values: dict[str, FloatArray | None] = {
+            "P": P,
+            "G": G,
+            "q0": as_matrix(self.q0, "q0", (n,)),
+            "q_theta": q_theta,
+            "h0": as_matrix(self.h0, "h0", (m,)),
+            "h_theta": as_matrix(self.h_theta, "h_theta", (m, d)),
+            "A": None,
+            "b0": None,
+            "b_theta": None,
+        }
+        if self.A is not None:
+            A = as_matrix(self.A, "A", (None, n))
+            p = A.shape[0]
+            values["A"] = A
+            values["b0"] = as_matrix(np.zeros(p) if self.b0 is None else self.b0, "b0", (p,))
+            values["b_theta"] = as_matrix(
+                np.zeros((p, d)) if self.b_theta is None else self.b_theta, "b_theta", (p, d)
+            )
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+        rows = self.rows if self.rows is not None else RowMetadata.generic(G)
+        if rows.m != m:
+            raise InvalidProblemError(f"rows describe {rows.m} rows but G has {m}")
+        object.__setattr__(self, "rows", rows.with_structure(G))
+
+    @property
+    def n(self) -> int:
+        """Number of decision variables."""
+        return self.P.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of one-sided inequality rows."""
+        return self.G.shape[0]
+
+    @property
+    def p(self) -> int:
+        """Number of equality rows."""
+        return 0 if self.A is None else self.A.shape[0]
+
+    @property
+    def n_params(self) -> int:
+        """Dimension ``d`` of θ."""
+        return self.q_theta.shape[1]
+
+    def check_theta(self, theta: ArrayLike) -> FloatArray:
+        """θ as a float array of shape ``(d,)`` or ``(k, d)``, or a clear error."""
+        try:
+            array = np.asarray(theta, dtype=float)
+        except (TypeError, ValueError) as error:
+            raise InvalidParameterError(f"θ is not numeric: {error}") from error
+        d = self.n_params
+        if array.ndim not in (1, 2) or array.shape[-1] != d:
+            raise InvalidParameterError(
+                f"θ has shape {array.shape}; {self.name} expects ({d},) or (k, {d})"
+            )
+        if not np.isfinite(array).all():
+            bad = np.argwhere(~np.isfinite(np.atleast_2d(array)))[0]
+            raise InvalidParameterError(
+                f"θ has NaN or infinite entries (first at {tuple(int(i) for i in bad)}); "
+                "an MPC parameter (state, reference) must be finite"
+            )
+        return array
+
+    def linear_terms(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        """``(q, h, b)`` for θ of shape ``(d,)`` or, vectorised, ``(k, d)``.
+
+        One product with the stacked map ``[Q_θ; H_θ; B_θ]`` (built once);
+        ``q``, ``h`` and ``b`` are views into its result.
+        """
+        theta = self.check_theta(theta)
+        offset, stacked = self._stacked
+        values = offset + stacked @ theta if theta.ndim == 1 else offset + theta @ stacked.T
+        n, m = self.n, self.m
+        q, h = values[..., :n], values[..., n : n + m]
+        return q, h, (values[..., n + m :] if self.A is not None else None)
+
+    @functools.cached_property
+    def _stacked(self) -> tuple[FloatArray, FloatArray]:
+        maps = [self.q_theta, self.h_theta]
+        offsets = [self.q0, self.h0]
+        if self.A is not None:
+            assert self.b0 is not None and self.b_theta is not None
+            maps.append(self.b_theta)
+            offsets.append(self.b0)
+        return np.concatenate(offsets), np.ascontiguousarray(np.vstack(maps))
+
+    def instantiate(self, theta: ArrayLike) -> QP:
+        """The QP for one θ of shape ``(d,)`` (see :meth:`instantiate_batch`)."""
+        q, h, b = self.linear_terms(theta)
+        if q.ndim != 1:
+            raise InvalidParameterError(
+                f"instantiate takes one θ of shape ({self.n_params},); "
+                "use instantiate_batch for a batch (k, d)"
+            )
+        return QP.trusted(self.P, q, self.G, h, self.A, b, self.rows)
+
+    def instantiate_batch(self, theta: ArrayLike) -> list[QP]:
+        """The QPs of a batch θ of shape ``(k, d)``, vectorised over the batch."""
+        q, h, b = self.linear_terms(np.atleast_2d(np.asarray(theta, dtype=float)))
+        return [
+            QP.trusted(self.P, q[i], self.G, h[i], self.A, None if b is None else b[i], self.rows)
+            for i in range(q.shape[0])
+        ]
+
+    def compose(self, matrix: ArrayLike, offset: ArrayLike | None = None) -> ParametricQP:
+        """Re-parametrise by θ_old = ``matrix`` @ θ_new + ``offset``.
+
+        Used to map a robot's low-dimensional parameter (initial state, target
+        velocity, ...) onto the full MPC parameter (initial state, reference
+        trajectory).
+        """
+        M = np.asarray(matrix, dtype=float)
+        if M.ndim != 2 or M.shape[0] != self.n_params:
+            raise InvalidProblemError(
+                f"compose: matrix has shape {M.shape}, expected ({self.n_params}, d_new)"
+            )
+        c = np.zeros(self.n_params) if offset is None else np.asarray(offset, dtype=float)
+        b0 = b_theta = None
+        if self.A is not None:
+            assert self.b0 is not None and self.b_theta is not None
+            b0, b_theta = self.b0 + self.b_theta @ c, self.b_theta @ M
+        return ParametricQP(
+            self.P,
+            self.G,
+            self.q0 + self.q_theta @ c,
+            self.q_theta @ M,
+            self.h0 + self.h_theta @ c,
+            self.h_theta @ M,
+            self.A,
+            b0,
+            b_theta,
+            self.rows,
+            self.name,
+        )

@@ -1,0 +1,195 @@
+r"""Quadratic programs and parametric quadratic programs.
+
+A :class:`QP` follows the qpsolvers convention
+
+.. math::
+
+    \min_z \tfrac12 z^\top P z + q^\top z
+    \quad\text{s.t.}\quad G z \le h,\; A z = b,
+
+with **one-sided** inequality rows: one row of ``G`` is one constraint and one
+label of the active-set classifiers. A two-sided bound ``l <= c^T z <= u`` is
+two rows, ``c^T z <= u`` and ``-c^T z <= -l``; :class:`RowMetadata` records
+which rows are such pairs, the MPC stage of each row and the physical quantity
+it limits.
+
+The parametric family an MPC controller solves is :class:`tmpc.qp.parametric.ParametricQP`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tmpc.errors import InvalidProblemError, NonConvexError
+from tmpc.qp.rows import RowMetadata
+
+__all__ = ["QP", "as_matrix", "check_convex"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def check_convex(P: FloatArray, name: str = "P") -> None:
+    """Raise :class:`NonConvexError` unless ``P`` is symmetric positive semidefinite."""
+    scale = max(float(np.abs(P).max(initial=0.0)), 1.0)
+    asymmetry = float(np.abs(P - P.T).max(initial=0.0))
+    if asymmetry > 1e-9 * scale:
+        raise NonConvexError(
+            f"{name} is not symmetric (max |{name} - {name}^T| = {asymmetry:.3g}); "
+            f"pass the symmetric part ({name} + {name}^T) / 2, which defines the same objective"
+        )
+    if P.size:
+        smallest = float(np.linalg.eigvalsh(0.5 * (P + P.T))[0])
+        if smallest < -1e-9 * scale:
+            raise NonConvexError(
+                f"{name} is indefinite (smallest eigenvalue {smallest:.3g}): the QP is not "
+                "convex; check the sign of the cost weights or add a regularisation"
+            )
+
+
+def as_matrix(value: ArrayLike | None, name: str, shape: tuple[int | None, ...]) -> FloatArray:
+    try:
+        array = np.array(value, dtype=float)  # always a copy: QPs do not alias user data
+    except (TypeError, ValueError) as error:
+        raise InvalidProblemError(f"{name} is not a numeric array: {error}") from error
+    if array.ndim != len(shape) or any(
+        want is not None and got != want for got, want in zip(array.shape, shape, strict=False)
+    ):
+        wanted = tuple("*" if s is None else s for s in shape)
+        raise InvalidProblemError(f"{name} has shape {array.shape}, expected {wanted}")
+    if not np.all(np.isfinite(array)):
+        bad = int(np.size(array) - np.count_nonzero(np.isfinite(array)))
+        raise InvalidProblemError(
+            f"{name} has {bad} NaN or infinite entries; remove rows without a finite "
+            "limit and check the data that built the problem"
+        )
+    return array
+
+
+@dataclass(frozen=True, eq=False)
+class QP:
+    r"""A convex QP :math:`\min \tfrac12 z^\top P z + q^\top z` s.t. ``G z <= h``, ``A z = b``.
+
+    Parameters
+    ----------
+    P:
+        ``(n, n)`` symmetric positive semidefinite Hessian.
+    q:
+        ``(n,)`` linear cost.
+    G, h:
+        ``(m, n)`` and ``(m,)``: one-sided inequality rows (``m`` may be 0).
+    A, b:
+        ``(p, n)`` and ``(p,)``: equality rows, or ``None``.
+    rows:
+        Metadata of the inequality rows; generic names when omitted.
+
+    The constructor validates shapes and finiteness (and convexity when
+    ``check_convexity``); :meth:`trusted` skips every check for data that comes
+    from an already validated :class:`ParametricQP`.
+    """
+
+    P: FloatArray
+    q: FloatArray
+    G: FloatArray
+    h: FloatArray
+    A: FloatArray | None = None
+    b: FloatArray | None = None
+    rows: RowMetadata = field(default=None)  # type: ignore[assignment]
+    check_convexity: bool = field(default=True, repr=False)
+
+    def __post_init__(self) -> None:
+        P = as_matrix(self.P, "P", (None, None))
+        n = P.shape[0]
+        if P.shape != (n, n):
+            raise InvalidProblemError(f"P has shape {P.shape}, expected a square (n, n) matrix")
+        q = as_matrix(self.q, "q", (n,))
+        G = as_matrix(np.zeros((0, n)) if self.G is None else self.G, "G", (None, n))
+        h = as_matrix(np.zeros(0) if self.h is None else self.h, "h", (G.shape[0],))
+        A, b = self.A, self.b
+        if (A is None) != (b is None):
+            raise InvalidProblemError("A and b must be given together (or both omitted)")
+        if A is not None:
+            A = as_matrix(A, "A", (None, n))
+            b = as_matrix(b, "b", (A.shape[0],))
+            if A.shape[0] == 0:
+                A = b = None
+        if self.check_convexity:
+            check_convex(P)
+        rows = self.rows if self.rows is not None else RowMetadata.generic(G)
+        if rows.m != G.shape[0]:
+            raise InvalidProblemError(f"rows describe {rows.m} rows but G has {G.shape[0]}")
+        rows = rows.with_structure(G)
+        for name, value in (("P", P), ("q", q), ("G", G), ("h", h), ("A", A), ("b", b)):
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "rows", rows)
+
+    @classmethod
+    def trusted(
+        cls,
+        P: FloatArray,
+        q: FloatArray,
+        G: FloatArray,
+        h: FloatArray,
+        A: FloatArray | None,
+        b: FloatArray | None,
+        rows: RowMetadata,
+    ) -> QP:
+        """Build a QP from data known to be valid, without any check or copy."""
+        qp = object.__new__(cls)
+        for name, value in (("P", P), ("q", q), ("G", G), ("h", h), ("A", A), ("b", b)):
+            object.__setattr__(qp, name, value)
+        object.__setattr__(qp, "rows", rows)
+        object.__setattr__(qp, "check_convexity", False)
+        return qp
+
+    @property
+    def n(self) -> int:
+        """Number of decision variables."""
+        return self.P.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of one-sided inequality rows."""
+        return self.G.shape[0]
+
+    @property
+    def p(self) -> int:
+        """Number of equality rows."""
+        return 0 if self.A is None else self.A.shape[0]
+
+    def objective(self, x: ArrayLike) -> float:
+        """Value of ``½ xᵀPx + qᵀx``."""
+        x = np.asarray(x, dtype=float)
+        return float(0.5 * x @ self.P @ x + self.q @ x)
+
+    def select_rows(self, keep: ArrayLike) -> QP:
+        """The QP with only the inequality rows ``keep`` (boolean mask or indices).
+
+        This is the reduced QP of the paper's Lemma 1: a relaxation of this QP,
+        with the same optimum whenever ``keep`` covers the optimal active set.
+        """
+        index = _row_index(keep, self.m)
+        return QP.trusted(
+            self.P, self.q, self.G[index], self.h[index], self.A, self.b, self.rows.select(index)
+        )
+
+    def violation(self, x: ArrayLike) -> FloatArray:
+        """``max(G x - h, 0)`` per row."""
+        return np.maximum(self.G @ np.asarray(x, dtype=float) - self.h, 0.0)
+
+
+def _row_index(keep: ArrayLike, m: int) -> IntArray:
+    keep = np.asarray(keep)
+    if keep.dtype == bool:
+        if keep.shape != (m,):
+            raise InvalidProblemError(f"row mask has shape {keep.shape}, expected ({m},)")
+        return np.flatnonzero(keep)
+    index = keep.astype(np.int64).ravel()
+    if index.size and (index.min() < 0 or index.max() >= m):
+        raise InvalidProblemError(
+            f"row indices must lie in [0, {m}), got {index.min()}..{index.max()}"
+        )
+    return index
