@@ -1,28 +1,129 @@
 """tmpc: TransformerMPC reproduced — learned active sets for certified, faster MPC.
 
-The central objects:
+The names a user needs are importable from here; everything else keeps its
+module path (see the README's architecture section for the layers)::
 
-* :class:`tmpc.qp.program.QP`, :class:`tmpc.qp.parametric.ParametricQP`,
-  :func:`tmpc.qp.certificate.certify`
-* :func:`tmpc.solvers.solve` over :data:`tmpc.solvers.SOLVERS`
-* :class:`tmpc.mpc.linear_mpc.LinearMPC` (condensed and sparse QPs of a linear MPC)
-* :func:`tmpc.robots.load` (Upkie, Crazyflie, Atlas)
-* :class:`tmpc.TransformerMPC` (predict → reduce → solve → verify → repair)
+    import tmpc
+
+    robot = tmpc.load_robot("crazyflie")
+    qp = robot.qp.instantiate(robot.sample(1, seed=0)[0])
+    solution = tmpc.solve(qp, "daqp")             # certified by its KKT residuals
+    controller = tmpc.TransformerMPC.load("models/crazyflie", solver="daqp")
+
+* problem: :class:`QP`, :class:`ParametricQP`, :func:`certify` (:class:`Certificate`,
+  :class:`Tolerances`), :class:`LinearMPC`;
+* robots: :func:`load_robot` (Upkie, Crazyflie, Atlas) and :data:`ROBOTS`;
+* solvers: :func:`solve` over :data:`SOLVERS` (and :func:`available_solvers`),
+  returning a :class:`Solution`; :class:`WarmStart`;
+* control: :class:`TransformerMPC` (predict → reduce → solve → verify → repair → full),
+  :class:`PipelineConfig`, :class:`Result`;
+* the errors, all subclasses of :class:`TmpcError`.
+
+Imports are lazy: ``import tmpc`` loads neither a solver backend nor PyTorch.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from tmpc.errors import (
+    CheckpointError,
+    ConfigError,
+    DataNotFoundError,
+    InfeasibleProblemError,
+    InvalidParameterError,
+    InvalidProblemError,
+    KKTError,
+    NonConvexError,
+    SingularKKTError,
+    SolverError,
+    SolverFailedError,
+    SolverNotAvailableError,
+    TmpcError,
+    UnboundedProblemError,
+    WrongActiveSetError,
+)
+
+if TYPE_CHECKING:
+    from tmpc.control.loop import TransformerMPC
+    from tmpc.control.types import PipelineConfig, Result
+    from tmpc.mpc.linear_mpc import LinearMPC
+    from tmpc.qp.certificate import Certificate, Tolerances, certify
+    from tmpc.qp.parametric import ParametricQP
+    from tmpc.qp.program import QP
+    from tmpc.qp.solution import Solution, WarmStart
+    from tmpc.robots import ROBOTS
+    from tmpc.robots import load as load_robot
+    from tmpc.solvers import SOLVERS, available_solvers, solve
 
 __version__ = "0.1.0"
 
-__all__ = ["TransformerMPC", "__version__"]
+# name -> (module, attribute): resolved on first access (PEP 562).
+_LAZY: dict[str, tuple[str, str]] = {
+    "QP": ("tmpc.qp.program", "QP"),
+    "ParametricQP": ("tmpc.qp.parametric", "ParametricQP"),
+    "Certificate": ("tmpc.qp.certificate", "Certificate"),
+    "Tolerances": ("tmpc.qp.certificate", "Tolerances"),
+    "certify": ("tmpc.qp.certificate", "certify"),
+    "Solution": ("tmpc.qp.solution", "Solution"),
+    "WarmStart": ("tmpc.qp.solution", "WarmStart"),
+    "LinearMPC": ("tmpc.mpc.linear_mpc", "LinearMPC"),
+    "ROBOTS": ("tmpc.robots", "ROBOTS"),
+    "load_robot": ("tmpc.robots", "load"),
+    "SOLVERS": ("tmpc.solvers", "SOLVERS"),
+    "available_solvers": ("tmpc.solvers", "available_solvers"),
+    "solve": ("tmpc.solvers", "solve"),
+    "TransformerMPC": ("tmpc.control.loop", "TransformerMPC"),
+    "PipelineConfig": ("tmpc.control.types", "PipelineConfig"),
+    "Result": ("tmpc.control.types", "Result"),
+}
+
+__all__ = [
+    "QP",
+    "ROBOTS",
+    "SOLVERS",
+    "Certificate",
+    "CheckpointError",
+    "ConfigError",
+    "DataNotFoundError",
+    "InfeasibleProblemError",
+    "InvalidParameterError",
+    "InvalidProblemError",
+    "KKTError",
+    "LinearMPC",
+    "NonConvexError",
+    "ParametricQP",
+    "PipelineConfig",
+    "Result",
+    "SingularKKTError",
+    "Solution",
+    "SolverError",
+    "SolverFailedError",
+    "SolverNotAvailableError",
+    "TmpcError",
+    "Tolerances",
+    "TransformerMPC",
+    "UnboundedProblemError",
+    "WarmStart",
+    "WrongActiveSetError",
+    "__version__",
+    "available_solvers",
+    "certify",
+    "load_robot",
+    "solve",
+]
 
 
 def __getattr__(name: str) -> Any:
-    # The pipeline pulls in PyTorch; import it only when asked for.
-    if name == "TransformerMPC":
-        from tmpc.control.loop import TransformerMPC
+    try:
+        module, attribute = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'tmpc' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), attribute)
+    globals()[name] = value  # later lookups skip this function
+    return value
 
-        return TransformerMPC
-    raise AttributeError(f"module 'tmpc' has no attribute {name!r}")
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

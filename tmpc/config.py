@@ -1,8 +1,9 @@
 """Settings and typed configs: dataclasses filled from YAML files and the CLI.
 
 * :func:`data_dir` — the one setting that locates the reference data
-  (environment variable ``TMPC_DATA_DIR``, default ``../shared/data`` beside
-  the repository).
+  (environment variable ``TMPC_DATA_DIR``, default the repository's ``data/``
+  folder, which ships the Atlas QP, the Crazyflie A/B and qpbenchmark's MPC
+  problems with their ``PROVENANCE.md`` files).
 * :func:`from_dict` — build a config dataclass from a mapping, rejecting
   unknown fields and values of the wrong type with a clear message.
 * :func:`apply_overrides` — ``dataclasses.replace`` with the same checks, for
@@ -24,6 +25,7 @@ from tmpc.errors import ConfigError, DataNotFoundError
 
 __all__ = [
     "DATA_DIR_ENV",
+    "DEFAULT_DATA_DIR",
     "REPO_ROOT",
     "apply_overrides",
     "data_dir",
@@ -38,28 +40,45 @@ __all__ = [
 DATA_DIR_ENV = "TMPC_DATA_DIR"
 #: The repository root (the folder holding ``pyproject.toml``) for a source checkout.
 REPO_ROOT = Path(__file__).resolve().parents[1]
+#: The reference data shipped with the repository (used when ``TMPC_DATA_DIR`` is unset).
+DEFAULT_DATA_DIR = REPO_ROOT / "data"
 
 T = TypeVar("T")
 
 
 def data_dir() -> Path:
-    """The reference-data directory: ``$TMPC_DATA_DIR`` or ``<repo>/../shared/data``."""
+    """The reference-data directory: ``$TMPC_DATA_DIR``, or the repository's ``data/``."""
     configured = os.environ.get(DATA_DIR_ENV)
-    return Path(configured).expanduser() if configured else REPO_ROOT.parent / "shared" / "data"
+    return Path(configured).expanduser() if configured else DEFAULT_DATA_DIR
 
 
 def reference_file(*parts: str, directory: Path | str | None = None) -> Path:
-    """Path of a reference-data file, or :class:`DataNotFoundError` saying where to put it."""
+    """Path of a reference-data file, or :class:`DataNotFoundError` saying where to find it."""
     root = Path(directory) if directory is not None else data_dir()
     path = root.joinpath(*parts)
-    if not path.exists():
-        raise DataNotFoundError(
-            f"reference data file {path} not found. tmpc reads reference data from "
-            f"${DATA_DIR_ENV} (now {os.environ.get(DATA_DIR_ENV, 'unset')}), default "
-            f"{REPO_ROOT.parent / 'shared' / 'data'}; put the files there (see each "
-            "PROVENANCE.md for their origin) or point the variable at them"
+    if path.exists():
+        return path
+    configured = os.environ.get(DATA_DIR_ENV)
+    if directory is not None:
+        where = f"the folder {root} given to this call"
+    elif configured:
+        where = f"${DATA_DIR_ENV}={configured}"
+    else:
+        where = f"the default {DEFAULT_DATA_DIR}"
+    if directory is None and not configured and not DEFAULT_DATA_DIR.is_dir():
+        hint = (
+            "this tmpc is installed without its source checkout, so no data/ folder lies "
+            "beside it. Clone the tmpc repository and set "
+            f"{DATA_DIR_ENV}=<clone>/data, or install tmpc editable from the clone "
+            "(pip install -e .)"
         )
-    return path
+    else:
+        hint = (
+            "the file is missing from that folder; restore it from the tmpc repository's "
+            f"data/ folder (see the PROVENANCE.md beside it) or point {DATA_DIR_ENV} at a "
+            "folder that has it"
+        )
+    raise DataNotFoundError(f"reference data file {path} not found in {where}: {hint}")
 
 
 def to_dict(config: Any) -> dict[str, Any]:

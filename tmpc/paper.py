@@ -1,8 +1,8 @@
 """The paper's reported numbers, as facts to compare against (never copied into results).
 
 Source: Zinage, Khalil, Bakolas, *TransformerMPC: Accelerating Model Predictive
-Control via Transformers* (the LaTeX source in ``../shared/paper``): Fig. 1, 4
-and 5 (average computation time over 500 problems, in units of 10⁻² s, of each
+Control via Transformers*: Fig. 1, 4 and
+5 (average computation time over 500 problems, in units of 10⁻² s, of each
 solver alone and with TransformerMPC), Fig. 3 (reduction of inactive
 constraints) and Fig. 6 (test accuracy of active-constraint prediction, 80/20
 split). Their machine: Intel Core i9-10900K @ 3.70 GHz, NVIDIA RTX A4000.
