@@ -13,6 +13,7 @@ generic handlers keep working.
     ├── InvalidParameterError (ValueError)    θ of the wrong shape or not finite
     ├── ConfigError (ValueError)              unknown field, wrong type, bad value
     ├── DataNotFoundError (FileNotFoundError) reference data or dataset missing
+    ├── CorruptDataError (ValueError)         dataset file truncated, altered, unreadable
     ├── CheckpointError (ValueError)          corrupt model file, other robot
     ├── SolverError (RuntimeError)
     │   ├── SolverNotAvailableError           unknown or uninstalled solver
@@ -49,6 +50,29 @@ class ConfigError(TmpcError, ValueError):
 
 class DataNotFoundError(TmpcError, FileNotFoundError):
     """Reference data, a dataset or a trained model is missing."""
+
+
+class CorruptDataError(TmpcError, ValueError):
+    """A dataset file is truncated, altered since it was written, or unreadable.
+
+    Raised by :mod:`tmpc.datasets.store` when a chunk fails its checksum or is
+    not a readable archive, and when ``dataset.json`` or a chunk log is not
+    what ``tmpc data`` wrote. The message names the file and how to regenerate
+    it.
+
+    Attributes
+    ----------
+    path:
+        The file at fault (``None`` when not one file).
+    reason:
+        What is wrong with it, without the remedy (``None`` when not given);
+        what ``tmpc data`` reports when it regenerates the file on resume.
+    """
+
+    def __init__(self, message: str, path: str | None = None, reason: str | None = None) -> None:
+        super().__init__(message)
+        self.path = path
+        self.reason = reason
 
 
 class CheckpointError(TmpcError, ValueError):

@@ -10,7 +10,6 @@ concentrated they are, how often each row is active.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.datasets.store import CHUNK_DIR, load_arrays, load_dataset, write_json
+from tmpc.datasets.store import load_arrays, load_dataset, read_chunk_logs, write_json
 from tmpc.provenance import run_info
 
 __all__ = ["active_set_statistics", "build_card", "card_markdown", "time_statistics", "write_card"]
@@ -95,22 +94,20 @@ def time_statistics(seconds: Sequence[float]) -> dict[str, float | int]:
     }
 
 
-def _chunk_logs(folder: Path) -> list[dict[str, Any]]:
-    return [json.loads(p.read_text()) for p in sorted((folder / CHUNK_DIR).glob("chunk_*.json"))]
-
-
 def build_card(folder: Path | str, run: dict[str, Any] | None = None) -> dict[str, Any]:
     """The card of the dataset in ``folder``; ``run`` adds this invocation's facts.
 
     ``run`` holds e.g. the wall time, workers, scheduler and machine load of
-    the command that finished the dataset.
+    the command that finished the dataset. The chunks and their logs are
+    verified on the way (:mod:`tmpc.datasets.store`): a corrupt or missing
+    one raises a :class:`~tmpc.errors.TmpcError` naming the file.
     """
     folder = Path(folder)
     data = load_dataset(folder)
     extra = load_arrays(
         folder, ("dual_sign", "complementarity", "iterations", "attempts", "polished")
     )
-    meta, logs = data.meta, _chunk_logs(folder)
+    meta, logs = data.meta, read_chunk_logs(folder)
     labels = meta.get("row_labels") or [f"row[{i}]" for i in range(data.active.shape[1])]
     failures = [f for log in logs for f in log["failures"]]
     times: dict[str, list[float]] = {}

@@ -5,28 +5,41 @@ A dataset folder (written by ``tmpc data``, see :mod:`tmpc.datasets.generate`) h
 * ``chunks/chunk_<first index>.npz`` — consecutive instances, each chunk with
   the arrays of :data:`ARRAYS` and :data:`EXTRA_ARRAYS` (instance ``index``
   first, so resuming never duplicates one), written atomically and
-  byte-for-byte deterministically by :func:`write_chunk`;
+  byte-for-byte deterministically, with the checksum of its arrays, by
+  :func:`write_chunk` (:mod:`tmpc.datasets.chunkfile`);
 * ``chunks/chunk_<first index>.json`` — the chunk's log: failed instances,
   solve times, seconds spent (what varies between runs stays out of the
   ``.npz``);
 * ``failures.json`` — the instances no solver certified (never stored);
 * ``dataset.json`` — the robot, its config and the generation config (written
-  first, checked on resume);
+  first, checked on resume), and ``chunk_checksum``, the checksum scheme of
+  its chunks (absent in datasets written before chunks had checksums);
 * ``card.json`` and ``card.md`` — the dataset card (statistics, machine);
 * ``run.json`` — commit, versions, CPU (:mod:`tmpc.provenance`).
 
 :func:`load_dataset` concatenates the chunks in index order into a
 :class:`Dataset`; :meth:`Dataset.split` is the 80/20 train/test split (with a
 validation part carved from the training 80 %) every model and benchmark uses.
+
+**Checks on every read.** :func:`load_dataset` and :func:`load_arrays` (what
+training, benchmarks and the card read through) verify each chunk's checksum,
+that every chunk ``dataset.json`` plans is there and no other, and that each
+chunk holds only its own instances. A truncated, damaged or altered chunk, or
+an unreadable ``dataset.json``, raises :class:`~tmpc.errors.CorruptDataError`
+naming the file and the fix; a missing chunk raises
+:class:`~tmpc.errors.DataNotFoundError`. Chunks of a dataset written before
+checksums existed (its ``dataset.json`` has no ``chunk_checksum``) that carry
+none load unverified, with one :class:`UserWarning` per read saying how to
+regenerate them; a chunk without a checksum in a dataset that records them is
+corrupt.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import os
-import zipfile
-from collections.abc import Iterable, Mapping
+import warnings
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,16 +47,32 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.errors import DataNotFoundError
+from tmpc.datasets.chunkfile import (
+    CHECKSUM_SCHEME,
+    CHUNK_DIR,
+    chunk_path,
+    read_chunk,
+    read_chunk_log,
+    regenerate_hint,
+    write_chunk,
+    write_json,
+)
+from tmpc.errors import CorruptDataError, DataNotFoundError
 
 __all__ = [
     "ARRAYS",
+    "CHECKSUM_SCHEME",
+    "CHUNK_DIR",
     "EXTRA_ARRAYS",
     "Dataset",
     "Split",
+    "check_chunk_arrays",
     "chunk_path",
+    "chunk_plan",
     "load_arrays",
     "load_dataset",
+    "read_chunk_logs",
+    "read_meta",
     "split_indices",
     "write_chunk",
     "write_json",
@@ -73,54 +102,7 @@ EXTRA_ARRAYS: dict[str, str] = {
     "polished": "bool: answer replaced by the exact KKT solution on its active set",
 }
 
-CHUNK_DIR = "chunks"
 _CHUNK_GLOB = "chunk_*.npz"
-#: Fixed time stamp of the zip members, so that equal arrays give equal files.
-_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
-
-
-def chunk_path(folder: Path | str, first: int, suffix: str = ".npz") -> Path:
-    """``folder/chunks/chunk_<first:09d><suffix>``: the file of the chunk starting at ``first``."""
-    return Path(folder) / CHUNK_DIR / f"chunk_{first:09d}{suffix}"
-
-
-def _replace_atomically(path: Path, write: Any) -> None:
-    """Write ``path`` through a hidden temporary file in the same folder, then rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(temporary, "wb") as handle:
-            write(handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
-
-
-def write_chunk(path: Path | str, arrays: Mapping[str, np.ndarray]) -> None:
-    """Write ``arrays`` as a compressed ``.npz`` atomically and deterministically.
-
-    Same arrays → same bytes (the zip members carry a fixed time stamp, unlike
-    ``numpy.savez``), and a reader never sees a half-written file: the data go
-    to a temporary file that is renamed over ``path`` once complete.
-    """
-
-    def write(handle: Any) -> None:
-        with zipfile.ZipFile(handle, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-            for name, value in arrays.items():
-                info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                with archive.open(info, "w", force_zip64=True) as member:
-                    np.lib.format.write_array(member, np.asarray(value), allow_pickle=False)
-
-    _replace_atomically(Path(path), write)
-
-
-def write_json(path: Path | str, content: Any) -> None:
-    """Write ``content`` as indented JSON (sorted keys) atomically."""
-    text = json.dumps(content, indent=2, sort_keys=True, default=str) + "\n"
-    _replace_atomically(Path(path), lambda handle: handle.write(text.encode()))
 
 
 @dataclass(frozen=True)
@@ -205,30 +187,131 @@ class Dataset:
         return Dataset(self.robot, self.robot_config, meta=self.meta, path=self.path, **arrays)
 
 
-def _chunk_files(folder: Path) -> list[Path]:
-    chunks = sorted((folder / CHUNK_DIR).glob(_CHUNK_GLOB))
-    if not chunks:
+def read_meta(folder: Path | str) -> dict[str, Any]:
+    """The content of ``folder/dataset.json``.
+
+    Raises :class:`DataNotFoundError` when there is none and
+    :class:`CorruptDataError` when it is not valid JSON or names no robot.
+    """
+    folder = Path(folder)
+    path = folder / "dataset.json"
+    if not path.is_file():
+        raise DataNotFoundError(
+            f"{folder} is not a tmpc dataset (no dataset.json); create it with "
+            f"`tmpc data --robot ROBOT --out {folder}`"
+        )
+    fix = (
+        "it records how the data were generated and cannot be rebuilt from the chunks: "
+        f"restore it from a copy, or delete {folder} and rerun `tmpc data` with the "
+        f"arguments that made it (--out {folder}) to regenerate the dataset"
+    )
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as error:  # JSONDecodeError, UnicodeDecodeError
+        reason = f"not valid JSON ({error})"
+        raise CorruptDataError(f"{path} is corrupt: {reason}; {fix}", str(path), reason) from error
+    if not isinstance(meta, dict) or not isinstance(meta.get("robot"), str):
+        reason = "it names no robot"
+        raise CorruptDataError(f"{path} is corrupt: {reason}; {fix}", str(path), reason)
+    return meta
+
+
+def chunk_plan(meta: Mapping[str, Any]) -> list[range] | None:
+    """The instances of every chunk ``dataset.json`` plans, in order; None when it does not say."""
+    generation = meta.get("generation")
+    if not isinstance(generation, dict):
+        return None
+    n, size = generation.get("n"), generation.get("chunk_size")
+    if not (isinstance(n, int) and isinstance(size, int) and n > 0 and size > 0):
+        return None
+    return [range(first, min(first + size, n)) for first in range(0, n, size)]
+
+
+def _names(paths: Sequence[Path], shown: int = 5) -> str:
+    more = f" and {len(paths) - shown} more" if len(paths) > shown else ""
+    return ", ".join(p.name for p in paths[:shown]) + more
+
+
+def _chunk_files(folder: Path, meta: Mapping[str, Any] | None) -> list[tuple[Path, range | None]]:
+    """The chunk files with the instances each must hold (None: unknown, no plan)."""
+    found = sorted((folder / CHUNK_DIR).glob(_CHUNK_GLOB))
+    plan = chunk_plan(meta) if meta is not None else None
+    expected = {chunk_path(folder, r.start): r for r in plan or ()}
+    missing = [path for path in expected if not path.is_file()]
+    if not found or (plan is not None and len(missing) == len(expected)):
         raise DataNotFoundError(
             f"{folder} holds no chunks yet; run (or resume) `tmpc data` with --out {folder}"
         )
-    return chunks
+    if plan is None:
+        return [(path, None) for path in found]
+    if missing:
+        raise DataNotFoundError(
+            f"{folder} is incomplete: {len(missing)} of its {len(expected)} chunks are missing "
+            f"({_names(missing)}); rerun `tmpc data` with the same arguments (--out {folder}) "
+            "to generate them"
+        )
+    stray = [path for path in found if path not in expected]
+    if stray:
+        raise CorruptDataError(
+            f"{folder / CHUNK_DIR} holds chunk files its dataset.json does not plan "
+            f"({_names(stray)}): they come from another dataset; delete them",
+            str(stray[0]),
+            "not a chunk of this dataset",
+        )
+    return list(expected.items())
 
 
-def load_arrays(path: Path | str, names: Iterable[str]) -> dict[str, np.ndarray]:
-    """The chunk arrays ``names`` of a dataset folder, concatenated in index order."""
-    folder = Path(path)
+def check_chunk_arrays(
+    path: Path, arrays: Mapping[str, NDArray[Any]], names: Iterable[str], instances: range | None
+) -> None:
+    """Raise unless the chunk ``path`` has the arrays ``names``, only of its own ``instances``."""
+    missing = [name for name in names if name not in arrays]
+    if missing:
+        raise DataNotFoundError(
+            f"{path} lacks the array(s) {', '.join(missing)}; it was written by another "
+            f"version of tmpc: {regenerate_hint(path)}"
+        )
+    index = arrays["index"]
+    if instances is None or index.size == 0:
+        return
+    if index.min() < instances.start or index.max() >= instances.stop:
+        reason = (
+            f"it holds instances {index.min()}..{index.max()}, not only its own "
+            f"{instances.start}..{instances.stop - 1} (a chunk of another dataset?)"
+        )
+        raise CorruptDataError(
+            f"{path} is corrupt: {reason}; {regenerate_hint(path)}", str(path), reason
+        )
+
+
+def _warn_unverified(folder: Path, unverified: list[Path], total: int) -> None:
+    warnings.warn(
+        f"{folder}: {len(unverified)} of its {total} chunks ({_names(unverified)}) were written "
+        "by a tmpc without chunk checksums and load unverified; to have them verified, delete "
+        f"them and rerun `tmpc data` with the same arguments (--out {folder}): the chunks are "
+        "regenerated with checksums (same seeds, same data)",
+        UserWarning,
+        stacklevel=4,
+    )
+
+
+def _load_arrays(
+    folder: Path, meta: Mapping[str, Any] | None, names: Iterable[str]
+) -> dict[str, np.ndarray]:
     wanted = ["index", *(name for name in names if name != "index")]
     parts: dict[str, list[np.ndarray]] = {name: [] for name in wanted}
-    for chunk in _chunk_files(folder):
-        with np.load(chunk, allow_pickle=False) as archive:
-            missing = [name for name in wanted if name not in archive.files]
-            if missing:
-                raise DataNotFoundError(
-                    f"{chunk} lacks the array(s) {', '.join(missing)}; it was written by "
-                    "another version of tmpc: regenerate the dataset"
-                )
-            for name in wanted:
-                parts[name].append(archive[name])
+    required = meta is not None and "chunk_checksum" in meta
+    chunks = _chunk_files(folder, meta)
+    unverified = []
+    for chunk, instances in chunks:
+        arrays, verified = read_chunk(chunk, require_checksum=required)
+        check_chunk_arrays(chunk, arrays, wanted, instances)
+        if not verified:
+            unverified.append(chunk)
+        for name in wanted:
+            parts[name].append(arrays[name])
+    if unverified:
+        _warn_unverified(folder, unverified, len(chunks))
     arrays = {name: np.concatenate(values) for name, values in parts.items()}
     order = np.argsort(arrays["index"], kind="stable")
     arrays = {name: value[order] for name, value in arrays.items()}
@@ -240,17 +323,27 @@ def load_arrays(path: Path | str, names: Iterable[str]) -> dict[str, np.ndarray]
     return arrays
 
 
-def load_dataset(path: Path | str) -> Dataset:
-    """Read a dataset folder written by ``tmpc data``."""
+def load_arrays(path: Path | str, names: Iterable[str]) -> dict[str, np.ndarray]:
+    """The chunk arrays ``names`` of a dataset folder, concatenated in index order.
+
+    Every chunk is verified (see the module docstring): :class:`CorruptDataError`
+    or :class:`DataNotFoundError` name the file at fault and the fix.
+    """
     folder = Path(path)
-    meta_path = folder / "dataset.json"
-    if not meta_path.exists():
-        raise DataNotFoundError(
-            f"{folder} is not a tmpc dataset (no dataset.json); create it with "
-            f"`tmpc data --robot ROBOT --out {folder}`"
-        )
-    meta = json.loads(meta_path.read_text())
-    arrays = load_arrays(folder, ARRAYS)
+    meta = read_meta(folder) if (folder / "dataset.json").exists() else None
+    return _load_arrays(folder, meta, names)
+
+
+def load_dataset(path: Path | str) -> Dataset:
+    """Read a dataset folder written by ``tmpc data``, verifying every chunk.
+
+    Raises :class:`DataNotFoundError` (no dataset, missing chunks) or
+    :class:`CorruptDataError` (corrupt ``dataset.json`` or chunk), each naming
+    the file and the fix.
+    """
+    folder = Path(path)
+    meta = read_meta(folder)
+    arrays = _load_arrays(folder, meta, ARRAYS)
     return Dataset(
         robot=str(meta["robot"]),
         robot_config=dict(meta.get("robot_config", {})),
@@ -258,3 +351,10 @@ def load_dataset(path: Path | str) -> Dataset:
         path=folder,
         **arrays,
     )
+
+
+def read_chunk_logs(path: Path | str) -> list[dict[str, Any]]:
+    """The log of every chunk of a dataset folder, in chunk order (checked as on load)."""
+    folder = Path(path)
+    meta = read_meta(folder) if (folder / "dataset.json").exists() else None
+    return [read_chunk_log(chunk.with_suffix(".json")) for chunk, _ in _chunk_files(folder, meta)]
