@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 from tmpc.errors import (
     CheckpointError,
     ConfigError,
+    CorruptDataError,
     DataNotFoundError,
     InfeasibleProblemError,
     InvalidParameterError,
@@ -86,6 +87,7 @@ __all__ = [
     "Certificate",
     "CheckpointError",
     "ConfigError",
+    "CorruptDataError",
     "DataNotFoundError",
     "InfeasibleProblemError",
     "InvalidParameterError",
