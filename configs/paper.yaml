@@ -1,6 +1,7 @@
 # The full reproduction (./reproduce.sh): every number in results/, figures/ and paper/.
-# Each section's keys are the options of the stage's command (see tmpc/cli/reproduce.py);
-# changing a section reruns that stage and every stage that reads its outputs.
+# Each section's keys are fields of the settings dataclass of the stage's command (tmpc COMMAND
+# --help lists them; see tmpc/cli/reproduce.py and tmpc/cli/commands.py); the output paths are
+# set by the reproduction. Changing a section reruns that stage and every stage that reads it.
 mode: full
 robots: [upkie, crazyflie, atlas]
 

@@ -18,7 +18,7 @@ inference:
 
 solvers:
   repeats: 1
-  problems: LIPMWALK0,WHLIPBAL0,WHLIPBAL1
+  problems: [LIPMWALK0, WHLIPBAL0, WHLIPBAL1]
 
 sweep:
   n_instances: 10

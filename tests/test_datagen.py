@@ -17,6 +17,7 @@ import toy_robot
 
 from tmpc.cli.main import main
 from tmpc.datasets.card import active_set_statistics
+from tmpc.datasets.chunkfile import read_chunk
 from tmpc.datasets.chunks import chunk_seed, plan_chunks
 from tmpc.datasets.generate import generate
 from tmpc.datasets.spec import GenerationConfig, RobotSpec
@@ -216,6 +217,8 @@ def test_write_chunk_is_deterministic_and_readable(tmp_path: Path) -> None:
     assert (tmp_path / "a.npz").read_bytes() == (tmp_path / "b.npz").read_bytes()
     with np.load(tmp_path / "a.npz") as archive:
         np.testing.assert_array_equal(archive["solver"], arrays["solver"])
+    read, verified = read_chunk(tmp_path / "a.npz")  # its checksum travels with it
+    assert verified and read.keys() == arrays.keys()
     assert list(tmp_path.iterdir()) != [] and not list(tmp_path.glob(".*"))
 
 

@@ -12,12 +12,12 @@ from tmpc.qp.certificate import certify
 from tmpc.qp.program import QP
 from tmpc.qp.qpbenchmark import load_problem, problem_names
 from tmpc.qp.solution import Solution, WarmStart
-from tmpc.solvers import CERTIFY_TOLERANCES, base
+from tmpc.solvers import base
 from tmpc.solvers.base import get_adapter
 from tmpc.solvers.qpoases_ import QpoasesAdapter, QpoasesSequence
 from tmpc.solvers.qpoases_binding import hotstart_limits, load_extension, to_qpoases
 
-TOL = CERTIFY_TOLERANCES["qpoases"]
+TOL = QpoasesAdapter.certify_tolerances
 
 
 def settings(**overrides: Any) -> dict[str, Any]:

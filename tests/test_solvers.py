@@ -1,8 +1,9 @@
 """Every solver on tiny QPs with known optima, on qpbenchmark's 62 MPC problems, and on errors.
 
 Parametrised over the paper's seven solvers and the installed extras. A
-``(solver, problem)`` pair listed in ``CONFORMANCE_EXCEPTIONS`` is expected to
-fail (strict xfail: an exception that starts to pass is reported).
+problem listed in its adapter's ``conformance_exceptions`` is expected to fail
+(strict xfail: an exception that starts to pass is reported). The template
+``SolverAdapter.solve`` is tested on scripted adapters.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import importlib
 import subprocess
 import sys
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
@@ -17,11 +19,14 @@ import pytest
 from tmpc.errors import (
     DataNotFoundError,
     InfeasibleProblemError,
+    InvalidProblemError,
     SolverFailedError,
     SolverNotAvailableError,
     UnboundedProblemError,
 )
+from tmpc.qp.certificate import Tolerances
 from tmpc.qp.program import QP
+from tmpc.qp.solution import STATUS_FAILED, STATUS_INFEASIBLE, STATUS_OPTIMAL
 from tmpc.solvers import (
     CERTIFY_TOLERANCES,
     CONFORMANCE_EXCEPTIONS,
@@ -33,6 +38,8 @@ from tmpc.solvers import (
     solve,
 )
 from tmpc.solvers import base as solvers_base
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer
+from tmpc.solvers.support import limits_form
 
 INSTALLED = available_solvers()
 ALL = [s for s in SOLVERS + EXTRA_SOLVERS if s in INSTALLED or s in SOLVERS]
@@ -60,15 +67,29 @@ def _require(solver: str) -> None:
 
 
 def _expect_exception(request: pytest.FixtureRequest, solver: str, problem: str) -> None:
-    reason = CONFORMANCE_EXCEPTIONS.get((solver, problem))
+    reason = solvers_base.registered()[solver].conformance_exceptions.get(problem)
     if reason is not None:
         request.applymarker(pytest.mark.xfail(strict=True, reason=reason))
 
 
 def test_paper_solvers_are_seven_and_have_a_tolerance() -> None:
     assert SOLVERS == ("cvxopt", "daqp", "ecos", "highs", "piqp", "proxqp", "qpoases")
-    assert set(SOLVERS + EXTRA_SOLVERS) <= set(CERTIFY_TOLERANCES)
+    adapters = solvers_base.registered()
+    assert set(SOLVERS + EXTRA_SOLVERS) <= set(adapters)
+    for name in SOLVERS + EXTRA_SOLVERS:
+        assert isinstance(adapters[name].certify_tolerances, Tolerances)
+        assert CERTIFY_TOLERANCES[name] is adapters[name].certify_tolerances
+        for problem, reason in adapters[name].conformance_exceptions.items():
+            assert CONFORMANCE_EXCEPTIONS[name, problem] == reason
     assert {solver for solver, _ in CONFORMANCE_EXCEPTIONS} <= set(SOLVERS + EXTRA_SOLVERS)
+
+
+@pytest.mark.parametrize("solver", SOLVERS + EXTRA_SOLVERS)
+def test_capability_facts_agree(solver) -> None:
+    cls = solvers_base.registered()[solver]
+    assert cls.persistent_workspace == callable(getattr(cls, "sequence", None))
+    if cls.exact_hot:  # an exact workspace answer needs a workspace and an exact method
+        assert cls.persistent_workspace and cls.exact_vertex
 
 
 @pytest.mark.parametrize("solver", ALL)
@@ -290,3 +311,72 @@ def test_backends_are_silent() -> None:
     )
     assert result.stdout == ""
     assert result.stderr == ""
+
+
+# --- the template SolverAdapter.solve, on scripted adapters --------------------------------
+
+
+class _Scripted(SolverAdapter):
+    """Answers what it is told; records the settings and warm start it was given."""
+
+    name = "scripted"
+    module = "numpy"
+    install_hint = "pip install numpy"
+    default_settings: ClassVar[dict[str, Any]] = {"tol": 1e-9, "form": "two_sided"}
+
+    def __init__(self, answer: RawAnswer | None = None) -> None:
+        self.answer = answer
+        self.seen: tuple[WarmStart | None, Settings] | None = None
+
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        self.seen = (warm, settings)
+        with timer.setup:
+            limits_form(qp, settings["form"])  # crossed limits raise
+        with timer.solve:
+            answer = self.answer or RawAnswer(STATUS_OPTIMAL, "ok", 3, x=np.zeros(qp.n))
+        return answer
+
+
+class _Trusted(_Scripted):
+    detects_infeasibility = True
+
+
+def test_template_merges_settings_times_and_names(named_qps) -> None:
+    adapter = _Scripted()
+    qp = named_qps["box"].qp
+    warm = WarmStart(x=np.zeros(qp.n))
+    solution = adapter.solve(qp, warm, {"tol": 1e-6})
+    assert adapter.seen == (warm, {"tol": 1e-6, "form": "two_sided"})
+    assert solution.solver == "scripted" and solution.status == STATUS_OPTIMAL
+    assert solution.iterations == 3 and solution.raw_status == "ok"
+    assert solution.setup_time > 0 and solution.solve_time > 0
+    with pytest.raises(InvalidProblemError, match=r"warm_start\.x has shape"):
+        solve(qp, "daqp", warm_start=WarmStart(x=np.zeros(qp.n + 1)))
+
+
+def test_template_keeps_answers_of_optimal_solves_only(named_qps) -> None:
+    qp = named_qps["box"].qp
+    answer = RawAnswer(STATUS_FAILED, "numerical trouble", 7, x=np.zeros(qp.n), y=np.zeros(qp.m))
+    solution = _Trusted(answer).solve(qp, None, {})
+    assert solution.status == STATUS_FAILED and solution.iterations == 7
+    assert solution.x is None and solution.y is None and solution.y_eq is None
+
+
+def test_template_diagnoses_failures_unless_the_backend_detects_infeasibility() -> None:
+    # G x <= h without crossed limits of one constraint: x0 + x1 <= -1 with x >= 0
+    qp = QP(np.eye(2), np.zeros(2), np.array([[1.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]),
+            np.array([-1.0, 0.0, 0.0]))  # fmt: skip
+    failed = RawAnswer(STATUS_FAILED, "numerical trouble")
+    diagnosed = _Scripted(failed).solve(qp, None, {})
+    assert diagnosed.status == STATUS_INFEASIBLE
+    assert diagnosed.raw_status == "numerical trouble; diagnosed infeasible by a linear program"
+    failed = RawAnswer(STATUS_FAILED, "numerical trouble")
+    assert _Trusted(failed).solve(qp, None, {}).status == STATUS_FAILED
+
+
+def test_template_answers_crossed_limits_infeasible(infeasible_qp) -> None:
+    adapter = _Scripted()
+    solution = adapter.solve(infeasible_qp, None, {})
+    assert solution.status == STATUS_INFEASIBLE and solution.iterations == 0
+    assert "lower limit above upper limit" in str(solution.raw_status)
+    assert solution.x is None and solution.setup_time > 0 and solution.solve_time == 0

@@ -41,9 +41,9 @@ from tmpc.config import apply_overrides
 from tmpc.qp.parametric import ParametricQP
 from tmpc.qp.program import QP
 from tmpc.qp.rows import RowMetadata
-from tmpc.qp.solution import STATUS_OPTIMAL, Solution, WarmStart
+from tmpc.qp.solution import STATUS_OPTIMAL, WarmStart
 from tmpc.robots.base import ParameterLayout, Robot
-from tmpc.solvers.base import SolverAdapter, register
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register
 
 
 @dataclass(frozen=True)
@@ -171,5 +171,5 @@ class ZeroAdapter(SolverAdapter):
     install_hint = "pip install numpy"
     default_settings: ClassVar[dict[str, Any]] = {}
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
-        return Solution(np.zeros(qp.n), np.zeros(qp.m), None, STATUS_OPTIMAL, self.name)
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        return RawAnswer(STATUS_OPTIMAL, x=np.zeros(qp.n), y=np.zeros(qp.m))

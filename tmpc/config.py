@@ -9,12 +9,18 @@
 * :func:`apply_overrides` — ``dataclasses.replace`` with the same checks, for
   ``key=value`` overrides on the command line.
 * :func:`load_yaml` / :func:`to_dict` — the YAML side.
+* :func:`add_dataclass_arguments` / :func:`dataclass_from_args` — the command-line
+  side: one option per field (help text from the class's ``Attributes``
+  section, :func:`field_docs`), and the dataclass back from the parsed options.
 """
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import inspect
 import os
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -27,8 +33,11 @@ __all__ = [
     "DATA_DIR_ENV",
     "DEFAULT_DATA_DIR",
     "REPO_ROOT",
+    "add_dataclass_arguments",
     "apply_overrides",
     "data_dir",
+    "dataclass_from_args",
+    "field_docs",
     "from_dict",
     "load_yaml",
     "parse_override",
@@ -168,6 +177,145 @@ def parse_override(text: str) -> tuple[str, Any]:
     except yaml.YAMLError as error:
         raise ConfigError(f"override {text!r}: cannot read the value: {error}") from error
     return key.strip(), value
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Each field's description, read from the ``Attributes`` sections of ``cls`` and its bases."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        text = klass.__dict__.get("__doc__")
+        docs.update(_attributes_section(text) if isinstance(text, str) else {})
+    return docs
+
+
+def _attributes_section(text: str) -> dict[str, str]:
+    """``{name: description}`` of the NumPy-style ``Attributes`` section of a docstring."""
+    lines = inspect.cleandoc(text).splitlines()
+    docs: dict[str, str] = {}
+    name, inside = "", False
+    for line, below in zip(lines, [*lines[1:], ""], strict=True):
+        if below.strip() and not below.strip().strip("-"):  # ``line`` is a section heading
+            inside, name = line.strip() == "Attributes", ""
+        elif not inside or not line.strip().strip("-"):
+            continue
+        elif not line[0].isspace():
+            name = line.partition(":")[0].strip()
+            docs[name] = ""
+        elif name:
+            docs[name] = f"{docs[name]} {line.strip()}".strip()
+    return docs
+
+
+class _Items(argparse.Action):
+    """The value of a tuple field: words, comma-separated or not (``''`` gives none)."""
+
+    def __init__(self, *args: Any, item_type: Any = str, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.item_type = item_type
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option: Any = None) -> None:
+        words = [word.strip() for value in values for word in str(value).split(",")]
+        try:
+            items = [self.item_type(word) for word in words if word]
+        except ValueError as error:
+            raise argparse.ArgumentError(self, str(error)) from error
+        setattr(namespace, self.dest, items)
+
+
+def _option_kind(hint: Any) -> dict[str, Any] | None:
+    """``add_argument`` keywords for a field of type ``hint`` (None: not on the command line)."""
+    args = [a for a in typing.get_args(hint) if a is not type(None)]
+    if typing.get_origin(hint) in (typing.Union, types.UnionType) and len(args) == 1:
+        return _option_kind(args[0])
+    origin = typing.get_origin(hint)
+    if hint is bool:
+        return {"action": argparse.BooleanOptionalAction}
+    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        return {"nargs": "*", "action": _Items, "item_type": args[0]}
+    if origin is dict:
+        return {"action": "append", "metavar": "KEY=VALUE"}
+    if origin is typing.Literal:
+        return {"choices": args, "type": type(args[0])}
+    if hint in (int, float, str, Path):
+        return {"type": hint}
+    return None
+
+
+def add_dataclass_arguments(
+    parser: argparse.ArgumentParser,
+    cls: type,
+    aliases: Mapping[str, tuple[str, ...]] | None = None,
+) -> None:
+    """One option ``--field-name`` (plus ``aliases[field]``) per field of the dataclass ``cls``.
+
+    Help texts are the fields' documentation (:func:`field_docs`) and defaults.
+    Booleans get ``--x`` / ``--no-x``; a tuple takes several values, each of
+    which may be comma-separated; a mapping takes repeated ``KEY=VALUE``
+    (merged into the file's mapping by :func:`dataclass_from_args`). Options
+    not given are absent from the parsed namespace, so that they override only
+    what they name. Nested dataclass fields are left to YAML.
+    """
+    docs, hints = field_docs(cls), typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        kind = _option_kind(hints[f.name]) if f.init else None
+        if kind is None:
+            continue
+        doc = docs.get(f.name, "")
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            doc += " (required)"
+        elif "default" not in doc:  # the documentation may say it better
+            value = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
+            doc += f" (default {_plain(value)})"
+        text = _help_text(doc)
+        flags = ["--" + f.name.replace("_", "-"), *(aliases or {}).get(f.name, ())]
+        parser.add_argument(*flags, dest=f.name, default=argparse.SUPPRESS, help=text, **kind)
+
+
+def _plain(value: Any) -> Any:
+    """A default as the help text shows it."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, tuple | list):
+        return ",".join(map(str, value)) or "none"
+    return "none" if value is None or value == {} else value
+
+
+def _help_text(doc: str) -> str:
+    """A field's documentation without reST markup, ``%`` escaped for argparse."""
+    doc = re.sub(r":\w+:`~?([^`]+)`", r"\1", doc).replace("``", "")
+    return doc.replace("%", "%%")
+
+
+def dataclass_from_args(
+    cls: type[T], args: argparse.Namespace, values: Mapping[str, Any] | None = None, where: str = ""
+) -> T:
+    """The dataclass ``cls`` from ``values`` (e.g. a YAML file) updated by the parsed options.
+
+    Options absent from ``args`` leave the value alone; ``KEY=VALUE`` options of
+    a mapping field are read by :func:`parse_override` and merged into it. A
+    missing required field raises :class:`ConfigError` naming its option.
+    """
+    merged = dict(values or {})
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if not f.init or not hasattr(args, f.name):
+            continue
+        given = getattr(args, f.name)
+        if typing.get_origin(hints[f.name]) is dict:
+            base = merged.get(f.name) or {}
+            if not isinstance(base, Mapping):
+                raise ConfigError(f"{where or cls.__name__}.{f.name} must be a mapping")
+            given = {**base, **dict(parse_override(text) for text in given)}
+        merged[f.name] = given
+    missing = [
+        "--" + f.name.replace("_", "-")
+        for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+        if f.init and f.name not in merged
+        and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]  # fmt: skip
+    if missing:
+        raise ConfigError(f"{where or cls.__name__}: give {', '.join(missing)}")
+    return from_dict(cls, merged, where=where)
 
 
 def _convert(value: Any, hint: Any, label: str) -> Any:

@@ -54,7 +54,7 @@ def cpu_model() -> str:
 #: Paths of generated outputs: a reproduction rewrites them while it runs (the
 #: README's headline included), so their changes do not make the *code* of a
 #: commit dirty.
-OUTPUT_FOLDERS = ("results", "figures", "paper", "data", "models", "runs", "README.md")
+OUTPUT_FOLDERS = ("results", "figures", "paper", "datasets", "models", "runs", "README.md")
 
 
 def git_commit() -> str:

@@ -1,40 +1,21 @@
-"""The ``tmpc`` command line: ``tmpc data | train | bench … | figures | report``.
+"""The ``tmpc`` command line: ``tmpc data | train | bench … | figures | report | reproduce``.
 
-Each command lives in its own module exposing ``add_arguments(parser)`` and
-``run(args) -> int``; the module is imported only when its command runs, so
-``tmpc data`` does not pay for PyTorch and a broken optional part does not
-break the others.
+The commands and their settings dataclasses are listed in
+:data:`tmpc.cli.commands.COMMANDS`; only the command that runs has its module
+imported and its options generated.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
+from typing import Any
 
+from tmpc.cli.commands import COMMANDS, Command
 from tmpc.errors import TmpcError
 
 __all__ = ["COMMANDS", "main"]
-
-#: command → (module, one-line help). ``bench`` has sub-commands.
-COMMANDS: dict[str, tuple[str, str]] = {
-    "data": ("tmpc.cli.data", "sample θ, solve and certify, write a dataset"),
-    "train": ("tmpc.cli.train", "train an active-set / warm-start model or a baseline"),
-    "figures": ("tmpc.outputs.figures", "draw the paper's figures from the result CSVs"),
-    "report": ("tmpc.outputs.report", "write paper/report.md from the result CSVs"),
-    "reproduce": ("tmpc.cli.reproduce", "every dataset, model, CSV, figure and the report"),
-}
-BENCH: dict[str, tuple[str, str]] = {
-    "solvers": (
-        "tmpc.experiments.conformance",
-        "the 62 qpbenchmark MPC problems with every solver",
-    ),
-    "inference": ("tmpc.experiments.inference", "latency of the deployed predictors"),
-    "sweep": ("tmpc.experiments.sweep", "7 solvers x 3 robots: full vs TransformerMPC"),
-    "nmpc": ("tmpc.experiments.nmpc", "nonlinear MPC among K obstacles: full, reduced, merged"),
-    "closedloop": ("tmpc.experiments.closed_loop", "closed loops of full MPC vs TransformerMPC"),
-}
 
 
 def _build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
@@ -42,25 +23,31 @@ def _build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
         prog="tmpc", description="TransformerMPC reproduced: certified, faster MPC."
     )
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    wanted = argv[0] if argv else None
-    for name, (module, help_text) in COMMANDS.items():
-        sub = commands.add_parser(name, help=help_text, description=help_text)
-        if name == wanted:
-            _attach(sub, module)
-    bench = commands.add_parser("bench", help="benchmarks that print and write their figures")
-    benches = bench.add_subparsers(dest="bench", metavar="BENCH", required=True)
-    wanted_bench = argv[1] if wanted == "bench" and len(argv) > 1 else None
-    for name, (module, help_text) in BENCH.items():
-        sub = benches.add_parser(name, help=help_text, description=help_text)
-        if name == wanted_bench:
-            _attach(sub, module)
+    groups: dict[str, Any] = {}
+    for words, command in COMMANDS.items():
+        where = commands
+        if len(words) == 2:
+            if words[0] not in groups:
+                group = commands.add_parser(
+                    words[0], help="benchmarks that print and write their tables"
+                )
+                groups[words[0]] = group.add_subparsers(
+                    dest=words[0], metavar="BENCH", required=True
+                )
+            where = groups[words[0]]
+        sub = where.add_parser(words[-1], help=command.help, description=command.help)
+        if tuple(argv[: len(words)]) == words:
+            _attach(sub, command)
     return parser
 
 
-def _attach(parser: argparse.ArgumentParser, module_name: str) -> None:
-    module = importlib.import_module(module_name)
-    module.add_arguments(parser)
-    parser.set_defaults(handler=module.run)
+def _attach(parser: argparse.ArgumentParser, command: Command) -> None:
+    command.add_arguments(parser)
+
+    def handler(args: argparse.Namespace) -> int:
+        return command.runner()(command.settings_from_args(args))
+
+    parser.set_defaults(handler=handler)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

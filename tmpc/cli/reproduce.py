@@ -19,6 +19,17 @@ figures        ``tmpc figures``
 report         ``tmpc report``
 =============  =====================================================================
 
+Each stage builds the settings dataclass of its command
+(:data:`tmpc.cli.commands.COMMANDS`) from its config section — every key of
+the section is a field of those settings (``sweep:`` holds
+:class:`~tmpc.experiments.sweep_setup.SweepSettings` fields), checked by
+:func:`tmpc.config.from_dict` — and from the paths the reproduction fixes
+(``<out>/data``, ``<out>/models``, ``<out>/results``, ...; a section may not
+set those). The settings are written to ``<out>/.stages/<name>.yaml`` and the
+command runs as ``tmpc <command> --settings <that file>``. The top-level
+``robots`` is the default of every stage's robots, and ``data: n:`` may be a
+mapping robot → number of instances.
+
 A stage is skipped when its stamp (``<out>/.stages/<stage>.json``) records the
 same key — a hash of the stage's config section and of the keys of the stages
 it reads from — and its outputs exist; so a rerun after an interruption
@@ -30,22 +41,70 @@ before the report stage, so the report can quote it.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import hashlib
 import json
 import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tmpc.config import REPO_ROOT, load_yaml
+from tmpc.cli.commands import COMMANDS
+from tmpc.config import REPO_ROOT, from_dict, load_yaml, to_dict
 from tmpc.errors import ConfigError, TmpcError
+from tmpc.robots import ROBOTS
 
-__all__ = ["STAGES", "Stage", "add_arguments", "run"]
+__all__ = ["STAGES", "Invocation", "ReproduceSettings", "Stage", "plan", "run", "run_stages"]
+
+
+@dataclass(frozen=True)
+class ReproduceSettings:
+    """Settings of ``tmpc reproduce`` (``./reproduce.sh``).
+
+    Attributes
+    ----------
+    smoke:
+        The reduced run CI does (``configs/smoke.yaml``, outputs in ``runs/smoke``).
+    config:
+        YAML config of the stages (default ``configs/paper.yaml``, or
+        ``configs/smoke.yaml`` with ``smoke``).
+    out:
+        Output root (default: the repository, or ``runs/smoke`` with ``smoke``).
+    force:
+        Stages to rerun even if up to date.
+    """
+
+    smoke: bool = False
+    config: Path | None = None
+    out: Path | None = None
+    force: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Invocation:
+    """One ``tmpc`` command of a stage, with its settings.
+
+    Attributes
+    ----------
+    command:
+        The command's words, a key of :data:`~tmpc.cli.commands.COMMANDS`.
+    name:
+        Stem of its settings file under ``<out>/.stages`` (one per invocation).
+    settings:
+        The command's settings dataclass.
+    """
+
+    command: tuple[str, ...]
+    name: str
+    settings: Any
+
+
+#: Paths a stage fixes, from the output root and the robot (None: one run for all robots).
+Fixed = Callable[[Path, Any], dict[str, Any]]
 
 
 @dataclass(frozen=True)
@@ -56,124 +115,128 @@ class Stage:
     ----------
     name:
         Stage name (also the config section it reads).
+    command:
+        The ``tmpc`` command it runs (a key of :data:`~tmpc.cli.commands.COMMANDS`).
     reads:
         Stages whose outputs it consumes (their keys enter its key).
-    commands:
-        Builds the ``tmpc`` argument lists from the config and the output folder.
+    fixed:
+        Settings the reproduction sets itself (output paths), from the output
+        root and the robot.
     outputs:
         Paths (relative to the output folder) that must exist for a stamp to count.
+    per_robot:
+        Run the command once per robot (``fixed`` then receives the robot).
+    per_robot_keys:
+        Section keys that may be a mapping robot → value.
     """
 
     name: str
+    command: tuple[str, ...]
     reads: tuple[str, ...]
-    commands: Callable[[dict[str, Any], Path], list[list[str]]]
+    fixed: Fixed
     outputs: Callable[[dict[str, Any]], list[str]] = field(default=lambda config: [])
+    per_robot: bool = False
+    per_robot_keys: tuple[str, ...] = ()
+
+    def invocations(self, config: dict[str, Any], out: Path) -> list[Invocation]:
+        """The commands of this stage, their settings built and checked."""
+        section = config.get(self.name) or {}
+        if not isinstance(section, Mapping):
+            raise ConfigError(f"reproduction config: section {self.name} must be a mapping")
+        if not self.per_robot:
+            return [Invocation(self.command, self.name, self.settings(config, section, out, None))]
+        runs = []
+        for robot in _robots(config):
+            values = dict(section)
+            for key in self.per_robot_keys:
+                if isinstance(values.get(key), Mapping):
+                    per_robot = values.pop(key)
+                    values.update({key: per_robot[robot]} if robot in per_robot else {})
+            settings = self.settings(config, values, out, robot)
+            runs.append(Invocation(self.command, f"{self.name}-{robot}", settings))
+        return runs
+
+    def settings(
+        self, config: dict[str, Any], section: Mapping[str, Any], out: Path, robot: str | None
+    ) -> Any:
+        """The command's settings: the config's robots, then the section, then :attr:`fixed`."""
+        cls = COMMANDS[self.command].settings_class()
+        label = f"reproduction config, section {self.name}"
+        fixed = self.fixed(out, robot)
+        clash = sorted(set(section) & set(fixed))
+        if clash:
+            raise ConfigError(
+                f"{label}: {', '.join(clash)} is set by the reproduction itself (outputs under "
+                "--out); remove it from the section"
+            )
+        names = {f.name for f in dataclasses.fields(cls)}
+        defaults = {"robots": _robots(config)} if "robots" in names else {}
+        return from_dict(cls, {**defaults, **section, **fixed}, where=label)
 
 
 def _robots(config: dict[str, Any]) -> list[str]:
-    return list(config.get("robots", ["upkie", "crazyflie", "atlas"]))
+    robots = config.get("robots", list(ROBOTS))
+    if not isinstance(robots, list | tuple):
+        raise ConfigError(f"reproduction config: robots must be a list, e.g. [{', '.join(ROBOTS)}]")
+    return list(robots)
 
 
-def _flags(options: dict[str, Any]) -> list[str]:
-    """``{"n": 5, "quiet": True}`` → ``["--n", "5", "--quiet"]`` (lists become repeated values)."""
-    argv: list[str] = []
-    for key, value in options.items():
-        flag = "--" + key.replace("_", "-")
-        if value is True:
-            argv.append(flag)
-        elif value is False or value is None:
-            continue
-        elif isinstance(value, list | tuple):
-            argv += [flag, *map(str, value)]
-        else:
-            argv += [flag, str(value)]
-    return argv
-
-
-def _data(config: dict[str, Any], out: Path) -> list[list[str]]:
-    section = dict(config.get("data", {}))
-    sizes = section.pop("n", {})
-    return [
-        ["data", "--robot", robot, "--out", str(out / "data" / robot), "--quiet",
-         "--card-copy", str(out / "results" / "datasets"),
-         *(["--n", str(sizes[robot])] if robot in sizes else []), *_flags(section)]
-        for robot in _robots(config)
-    ]  # fmt: skip
-
-
-def _train(config: dict[str, Any], out: Path) -> list[list[str]]:
-    section = dict(config.get("train", {}))
-    return [
-        ["train", "--robot", robot, "--model", "all", "--data", str(out / "data" / robot),
-         "--out", str(out / "models" / robot), "--results", str(out / "results"),
-         *_flags(section)]
-        for robot in _robots(config)
-    ]  # fmt: skip
-
-
-def _inference(config: dict[str, Any], out: Path) -> list[list[str]]:
-    section = dict(config.get("inference", {}))
-    return [["bench", "inference", "--robots", ",".join(_robots(config)),
-             "--models", str(out / "models"), "--data", str(out / "data"),
-             "--out", str(out / "results"), "--quiet", *_flags(section)]]  # fmt: skip
-
-
-def _solvers(config: dict[str, Any], out: Path) -> list[list[str]]:
-    section = dict(config.get("solvers", {}))
-    return [["bench", "solvers", "--out", str(out / "results"), "--quiet", *_flags(section)]]
-
-
-def _closed_loop(config: dict[str, Any], out: Path) -> list[list[str]]:
-    section = dict(config.get("closedloop", {}))
-    return [["bench", "closedloop", "--robots", *_robots(config), "--models", str(out / "models"),
-             "--out", str(out / "results"), *_flags(section)]]  # fmt: skip
-
-
-def _nmpc(config: dict[str, Any], out: Path) -> list[list[str]]:
-    section = dict(config.get("nmpc", {}))
-    return [["bench", "nmpc", "--out", str(out / "results" / "nmpc.csv"),
-             "--figures", str(out / "figures"), "--work", str(out / "runs" / "nmpc"),
-             "--quiet", *_flags(section)]]  # fmt: skip
-
-
-def _sweep(config: dict[str, Any], out: Path) -> list[list[str]]:
-    section = {"robots": _robots(config), **config.get("sweep", {})}
-    section.update(data_dir=str(out / "data"), model_dir=str(out / "models"))
-    path = out / ".stages" / "sweep.yaml"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    import yaml
-
-    path.write_text(yaml.safe_dump(section, sort_keys=True))
-    return [["bench", "sweep", "--config", str(path), "--out", str(out / "results"), "--quiet"]]
-
-
-def _figures(config: dict[str, Any], out: Path) -> list[list[str]]:
-    return [["figures", "--results", str(out / "results"), "--data", str(out / "data"),
-             "--out", str(out / "figures")]]  # fmt: skip
-
-
-def _report(config: dict[str, Any], out: Path) -> list[list[str]]:
-    readme = ["--readme", str(out / "README.md")] if (out / "README.md").exists() else []
-    return [["report", "--results", str(out / "results"), "--figures", str(out / "figures"),
-             "--data", str(out / "data"), "--out", str(out / "paper" / "report.md"),
-             *readme]]  # fmt: skip
+def _report_paths(out: Path, robot: Any) -> dict[str, Any]:
+    readme = out / "README.md"
+    return {"results": out / "results", "figures": out / "figures", "data": out / "datasets",
+            "out": out / "paper" / "report.md",
+            "readme": readme if readme.exists() else None}  # fmt: skip
 
 
 STAGES: tuple[Stage, ...] = (
-    Stage("data", (), _data,
+    Stage("data", ("data",), (),
+          lambda o, r: {"robot": r, "out": o / "datasets" / r, "quiet": True,
+                        "card_copy": o / "results" / "datasets"},
           lambda c: [p for r in _robots(c) for p in (f"data/{r}/card.json",
-                                                     f"results/datasets/{r}.json")]),
-    Stage("train", ("data",), _train,
-          lambda c: ["results/accuracy.csv"] + [f"models/{r}" for r in _robots(c)]),
-    Stage("inference", ("train",), _inference, lambda c: ["results/inference.csv"]),
-    Stage("solvers", (), _solvers, lambda c: ["results/solvers.csv"]),
-    Stage("sweep", ("data", "train"), _sweep,
+                                                     f"results/datasets/{r}.json")],
+          per_robot=True, per_robot_keys=("n",)),
+    Stage("train", ("train",), ("data",),
+          lambda o, r: {"robot": r, "model": "all", "data": o / "datasets" / r,
+                        "out": o / "models" / r, "results": o / "results"},
+          lambda c: ["results/accuracy.csv"] + [f"models/{r}" for r in _robots(c)],
+          per_robot=True),
+    Stage("inference", ("bench", "inference"), ("train",),
+          lambda o, r: {"model_dir": o / "models", "data_dir": o / "datasets",
+                        "out": o / "results", "quiet": True},
+          lambda c: ["results/inference.csv"]),
+    Stage("solvers", ("bench", "solvers"), (),
+          lambda o, r: {"out": o / "results", "quiet": True},
+          lambda c: ["results/solvers.csv"]),
+    Stage("sweep", ("bench", "sweep"), ("data", "train"),
+          lambda o, r: {"data_dir": o / "datasets", "model_dir": o / "models",
+                        "out": o / "results", "quiet": True},
           lambda c: ["results/sweep.csv", "results/speedups.csv"]),
-    Stage("closedloop", ("train",), _closed_loop, lambda c: ["results/closed_loop.csv"]),
-    Stage("nmpc", (), _nmpc, lambda c: ["results/nmpc.csv"]),
-    Stage("figures", ("train", "inference", "solvers", "sweep", "closedloop", "nmpc"), _figures),
-    Stage("report", ("figures",), _report, lambda c: ["paper/report.md"]),
+    Stage("closedloop", ("bench", "closedloop"), ("train",),
+          lambda o, r: {"model_dir": o / "models", "out": o / "results"},
+          lambda c: ["results/closed_loop.csv"]),
+    Stage("nmpc", ("bench", "nmpc"), (),
+          lambda o, r: {"out": o / "results" / "nmpc.csv", "figures": o / "figures",
+                        "work": o / "runs" / "nmpc", "quiet": True},
+          lambda c: ["results/nmpc.csv"]),
+    Stage("figures", ("figures",), ("train", "inference", "solvers", "sweep", "closedloop", "nmpc"),
+          lambda o, r: {"results": o / "results", "data": o / "datasets", "out": o / "figures"}),
+    Stage("report", ("report",), ("figures",), _report_paths, lambda c: ["paper/report.md"]),
 )  # fmt: skip
+
+#: Top-level keys of a reproduction config besides the stage sections.
+CONFIG_KEYS = ("mode", "robots")
+
+
+def plan(config: dict[str, Any], out: Path) -> dict[str, list[Invocation]]:
+    """Every stage's invocations, their settings checked before anything runs."""
+    known = (*CONFIG_KEYS, *(stage.name for stage in STAGES))
+    unknown = sorted(set(config) - set(known))
+    if unknown:
+        raise ConfigError(
+            f"reproduction config: unknown key(s) {', '.join(unknown)}; known keys: "
+            + ", ".join(known)
+        )
+    return {stage.name: stage.invocations(config, out) for stage in STAGES}
 
 
 def _stage_key(stage: Stage, config: dict[str, Any], keys: dict[str, str]) -> str:
@@ -192,22 +255,29 @@ def _stage_key(stage: Stage, config: dict[str, Any], keys: dict[str, str]) -> st
 SINGLE_THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def _run_command(argv: list[str], log: Path) -> None:
-    command = [sys.executable, "-m", "tmpc.cli.main", *argv]
+def _run_command(invocation: Invocation, log: Path) -> None:
+    """Write the invocation's settings beside ``log`` and run ``tmpc <command> --settings``."""
+    import yaml
+
+    path = log.parent / f"{invocation.name}.yaml"
+    text = yaml.safe_dump(to_dict(invocation.settings), sort_keys=False)
+    path.write_text(text)
+    words = [*invocation.command, "--settings", str(path)]
     env = dict(os.environ)
-    if argv[0] == "bench":
+    if invocation.command[0] == "bench":
         env.update(SINGLE_THREAD_ENV)
-    print("  $ tmpc " + " ".join(argv), flush=True)
+    print("  $ tmpc " + " ".join(words), flush=True)
     with log.open("a") as handle:
-        handle.write("$ tmpc " + " ".join(argv) + "\n")
+        handle.write("$ tmpc " + " ".join(words) + "\n" + text)
         handle.flush()
         result = subprocess.run(
-            command, stdout=handle, stderr=subprocess.STDOUT, check=False, cwd=REPO_ROOT, env=env
-        )
+            [sys.executable, "-m", "tmpc.cli.main", *words],
+            stdout=handle, stderr=subprocess.STDOUT, check=False, cwd=REPO_ROOT, env=env,
+        )  # fmt: skip
     if result.returncode != 0:
         tail = "\n".join(log.read_text().splitlines()[-25:])
         raise TmpcError(
-            f"`tmpc {' '.join(argv)}` failed with exit code {result.returncode}; its output is "
+            f"`tmpc {' '.join(words)}` failed with exit code {result.returncode}; its output is "
             f"in {log}. Last lines:\n{tail}\nFix the cause and rerun: finished stages are skipped."
         )
 
@@ -223,6 +293,7 @@ def run_stages(config: dict[str, Any], out: Path, force: set[str]) -> float:
             f"unknown stage(s) {', '.join(sorted(unknown))}; stages: "
             + ", ".join(stage.name for stage in STAGES)
         )
+    invocations = plan(config, out)
     keys: dict[str, str] = {}
     start = time.perf_counter()
     for number, stage in enumerate(STAGES, 1):
@@ -239,8 +310,8 @@ def run_stages(config: dict[str, Any], out: Path, force: set[str]) -> float:
             _write_time(out, time.perf_counter() - start, config)
         print(f"[{number}/{len(STAGES)}] {stage.name} ...", flush=True)
         stage_start = time.perf_counter()
-        for argv in stage.commands(config, out):
-            _run_command(argv, stamps / f"{stage.name}.log")
+        for invocation in invocations[stage.name]:
+            _run_command(invocation, stamps / f"{stage.name}.log")
         seconds = time.perf_counter() - stage_start
         stamp.write_text(json.dumps({"key": key, "seconds": seconds}))
         print(
@@ -266,30 +337,14 @@ def _write_time(out: Path, seconds: float, config: dict[str, Any]) -> None:
     (out / "results" / "reproduce_time.json").write_text(json.dumps(record, indent=2) + "\n")
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """CLI options of ``tmpc reproduce``."""
-    parser.add_argument("--smoke", action="store_true", help="the reduced run CI does")
-    parser.add_argument("--config", type=Path, help="YAML config (default: configs/paper.yaml)")
-    parser.add_argument(
-        "--out", type=Path, help="output root (default: the repository, or runs/smoke with --smoke)"
-    )
-    parser.add_argument(
-        "--force",
-        nargs="+",
-        default=[],
-        metavar="STAGE",
-        help="rerun these stages even if up to date",
-    )
-
-
-def run(args: argparse.Namespace) -> int:
+def run(settings: ReproduceSettings) -> int:
     """Entry point of ``tmpc reproduce``."""
-    default = "smoke.yaml" if args.smoke else "paper.yaml"
-    config_path = args.config or REPO_ROOT / "configs" / default
+    default = "smoke.yaml" if settings.smoke else "paper.yaml"
+    config_path = settings.config or REPO_ROOT / "configs" / default
     config = load_yaml(config_path)
-    config.setdefault("mode", "smoke" if args.smoke else "full")
-    out = args.out or (REPO_ROOT / "runs" / "smoke" if args.smoke else REPO_ROOT)
+    config.setdefault("mode", "smoke" if settings.smoke else "full")
+    out = settings.out or (REPO_ROOT / "runs" / "smoke" if settings.smoke else REPO_ROOT)
     print(f"tmpc reproduce: config {config_path}, outputs under {out}", flush=True)
-    seconds = run_stages(config, Path(out).resolve(), set(args.force))
+    seconds = run_stages(config, Path(out).resolve(), set(settings.force))
     print(f"tmpc reproduce: finished in {seconds:.0f} s", flush=True)
     return 0

@@ -2,7 +2,8 @@
 
 ::
 
-    tmpc train --robot crazyflie --model transformer --data data/crazyflie --out models/crazyflie
+    tmpc train --robot crazyflie --model transformer --data datasets/crazyflie \
+        --out models/crazyflie
     tmpc train --robot atlas --model all           # Π^c, Π^w, 5 baselines, 2 naive predictors
 
 Each model goes to its own folder ``<out>/<model>/`` (weights, configs, robot,
@@ -17,8 +18,8 @@ weights and the same table.
 
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,34 +27,52 @@ from tmpc.config import apply_overrides, from_dict, load_yaml, to_dict
 from tmpc.errors import ConfigError
 from tmpc.learn.training.settings import MODELS, ModelsConfig, default_config, merge_fields
 
-__all__ = ["add_arguments", "load_config", "run", "train_robot", "up_to_date"]
+__all__ = ["TrainSettings", "load_config", "run", "train_robot", "up_to_date"]
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``tmpc train``."""
-    parser.add_argument("--robot", required=True, help="upkie, crazyflie or atlas")
-    parser.add_argument(
-        "--model",
-        default="transformer",
-        help=f"one of {', '.join(MODELS)}, a comma-separated list, or 'all' (default transformer)",
-    )
-    parser.add_argument("--data", type=Path, help="dataset folder (default data/ROBOT)")
-    parser.add_argument("--out", type=Path, help="models folder (default models/ROBOT)")
-    parser.add_argument(
-        "--results", type=Path, default=Path("results"), help="folder of accuracy.csv"
-    )
-    parser.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
-    parser.add_argument("--epochs", type=int, help="maximum epochs of both transformers")
-    parser.add_argument("--config", type=Path, help="YAML file with ModelsConfig fields")
-    parser.add_argument(
-        "--device", default="auto", help="auto (CUDA when present), cpu or cuda[:i] (default auto)"
-    )
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    parser.add_argument(
-        "--retrain",
-        action="store_true",
-        help="train every model again, even one whose folder is up to date",
-    )
+@dataclass(frozen=True)
+class TrainSettings:
+    """Settings of ``tmpc train``.
+
+    Attributes
+    ----------
+    robot:
+        ``upkie``, ``crazyflie`` or ``atlas`` (the robot of the dataset).
+    model:
+        One of :data:`~tmpc.learn.training.settings.MODELS`, a comma-separated
+        list, or ``all`` (Π^c, Π^w, the five baselines and the naive predictors).
+    data:
+        Dataset folder (default ``data/<robot>``).
+    out:
+        Models folder, one sub-folder per model (default ``models/<robot>``).
+    results:
+        Folder of ``accuracy.csv`` and ``accuracy.run.json``.
+    seed:
+        Training seed (same data, config and seed: same weights).
+    epochs:
+        Maximum epochs of both transformers (default: the config's), > 0.
+    config:
+        YAML file with :class:`~tmpc.learn.training.settings.ModelsConfig` fields
+        (merged into the robot's defaults).
+    device:
+        ``auto`` (CUDA when present), ``cpu`` or ``cuda[:i]``.
+    quiet:
+        No progress bars.
+    retrain:
+        Train every model again, even one whose folder is up to date.
+    """
+
+    robot: str
+    model: str = "transformer"
+    data: Path | None = None
+    out: Path | None = None
+    results: Path = Path("results")
+    seed: int = 0
+    epochs: int | None = None
+    config: Path | None = None
+    device: str = "auto"
+    quiet: bool = False
+    retrain: bool = False
 
 
 def load_config(
@@ -196,19 +215,19 @@ def train_robot(
     return metas
 
 
-def run(args: argparse.Namespace) -> int:
+def run(settings: TrainSettings) -> int:
     """Entry point of ``tmpc train``."""
-    config = load_config(args.config, args.epochs, args.robot)
+    config = load_config(settings.config, settings.epochs, settings.robot)
     train_robot(
-        args.robot,
-        _models(args.model),
-        args.data or Path("data") / args.robot,
-        args.out or Path("models") / args.robot,
-        args.results,
+        settings.robot,
+        _models(settings.model),
+        settings.data or Path("datasets") / settings.robot,
+        settings.out or Path("models") / settings.robot,
+        settings.results,
         config,
-        seed=args.seed,
-        device=args.device,
-        progress=not args.quiet,
-        retrain=args.retrain,
+        seed=settings.seed,
+        device=settings.device,
+        progress=not settings.quiet,
+        retrain=settings.retrain,
     )
     return 0

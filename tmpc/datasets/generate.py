@@ -47,7 +47,8 @@ work, of parallelism and of resuming:
 
 >>> from tmpc.datasets.generate import generate
 >>> from tmpc.datasets.spec import GenerationConfig
->>> report = generate("crazyflie", "data/crazyflie", GenerationConfig(n=20000))  # doctest: +SKIP
+>>> config = GenerationConfig(n=20000)
+>>> report = generate("crazyflie", "datasets/crazyflie", config)  # doctest: +SKIP
 >>> report.stored, report.failed  # doctest: +SKIP
 """
 

@@ -12,47 +12,40 @@ controller, step) and prints the largest trajectory difference per robot.
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from tmpc.errors import ConfigError
+from tmpc.experiments.bench_settings import RobotBenchSettings
 from tmpc.experiments.clock import single_thread
 from tmpc.provenance import write_run_info
 
-__all__ = ["ClosedLoopConfig", "add_arguments", "run", "run_closed_loop"]
+__all__ = ["ClosedLoopSettings", "run", "run_closed_loop", "trajectory_gaps"]
 
 
 @dataclass(frozen=True)
-class ClosedLoopConfig:
-    """Settings of the closed-loop comparison.
+class ClosedLoopSettings(RobotBenchSettings):
+    """Settings of ``tmpc bench closedloop``.
 
     Attributes
     ----------
-    robots:
-        Robot names.
     solver:
-        Backend of both controllers.
+        Backend of both controllers (the full QP and TransformerMPC's).
     episodes:
-        Initial states per robot.
+        Initial states per robot, > 0.
     steps:
-        MPC steps per episode.
+        MPC steps per episode (sampling periods), > 0.
     seed:
-        Seed of the initial states.
-    model_dir:
-        Folder with one ``tmpc train`` output per robot.
+        Seed of the initial states (``robot.initial_states``).
     """
 
-    robots: tuple[str, ...] = ("upkie", "crazyflie", "atlas")
     solver: str = "daqp"
     episodes: int = 3
     steps: int = 100
     seed: int = 7
-    model_dir: Path = Path("models")
 
     def __post_init__(self) -> None:
         if self.episodes <= 0 or self.steps <= 0:
@@ -81,7 +74,7 @@ def _episode_frame(
     return frame
 
 
-def _robot_frames(name: str, config: ClosedLoopConfig) -> list[pd.DataFrame]:
+def _robot_frames(name: str, config: ClosedLoopSettings) -> list[pd.DataFrame]:
     """Both controllers from the same initial states of one robot."""
     from tmpc.control.loop import TransformerMPC
     from tmpc.solvers import solve
@@ -110,11 +103,12 @@ def _robot_frames(name: str, config: ClosedLoopConfig) -> list[pd.DataFrame]:
     return frames
 
 
-def run_closed_loop(config: ClosedLoopConfig, out: Path) -> pd.DataFrame:
-    """Simulate every robot with both controllers; write ``closed_loop.csv`` into ``out``."""
+def run_closed_loop(config: ClosedLoopSettings) -> pd.DataFrame:
+    """Simulate every robot with both controllers; write ``closed_loop.csv`` into ``config.out``."""
     with single_thread():
         frames = [frame for name in config.robots for frame in _robot_frames(name, config)]
     frame = pd.concat(frames, ignore_index=True)
+    out = config.out
     out.mkdir(parents=True, exist_ok=True)
     frame.to_csv(out / "closed_loop.csv", index=False)
     write_run_info(out / "closed_loop_run", config)
@@ -143,22 +137,8 @@ def trajectory_gaps(frame: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """CLI options of ``tmpc bench closedloop``."""
-    parser.add_argument("--robots", nargs="+", default=list(ClosedLoopConfig.robots))
-    parser.add_argument("--solver", default=ClosedLoopConfig.solver)
-    parser.add_argument("--episodes", type=int, default=ClosedLoopConfig.episodes)
-    parser.add_argument("--steps", type=int, default=ClosedLoopConfig.steps)
-    parser.add_argument("--seed", type=int, default=ClosedLoopConfig.seed)
-    parser.add_argument("--models", type=Path, default=ClosedLoopConfig.model_dir)
-    parser.add_argument("--out", type=Path, default=Path("results"))
-
-
-def run(args: argparse.Namespace) -> int:
+def run(settings: ClosedLoopSettings) -> int:
     """Entry point of ``tmpc bench closedloop``."""
-    config = ClosedLoopConfig(
-        tuple(args.robots), args.solver, args.episodes, args.steps, args.seed, args.models
-    )
-    frame = run_closed_loop(config, args.out)
+    frame = run_closed_loop(settings)
     print(trajectory_gaps(frame).to_string(index=False))
     return 0

@@ -18,48 +18,53 @@ time over the certified solves, median iterations.
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from tmpc.errors import ConfigError
 
-__all__ = ["COLUMNS", "add_arguments", "family_of", "run", "summarise"]
+__all__ = ["COLUMNS", "SolversSettings", "family_of", "run", "summarise"]
 
+#: Certificate columns of ``solvers.csv`` (NaN when the solver gave no answer).
+RESIDUALS = ("primal_residual", "dual_residual", "dual_sign", "complementarity", "duality_gap")
+#: Columns of ``solvers.csv``: the solve, its outcome, its certificate, its cost.
 COLUMNS = (
-    "problem",
-    "family",
-    "solver",
-    "repeat",
-    "status",
-    "certified",
-    "expected_failure",
-    "primal_residual",
-    "dual_residual",
-    "dual_sign",
-    "complementarity",
-    "duality_gap",
-    "setup_time",
-    "solve_time",
-    "iterations",
-    "warm_start_used",
-    "raw_status",
-)
+    "problem", "family", "solver", "repeat", "status", "certified", "expected_failure",
+    *RESIDUALS,
+    "setup_time", "solve_time", "iterations", "warm_start_used", "raw_status",
+)  # fmt: skip
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``tmpc bench solvers``."""
-    parser.add_argument(
-        "--solvers", default="", help="comma-separated (default: the seven and installed extras)"
-    )
-    parser.add_argument(
-        "--problems", default="", help="comma-separated names or family prefixes (default: all)"
-    )
-    parser.add_argument("--repeats", type=int, default=5, help="timed solves per pair")
-    parser.add_argument("--out", type=Path, default=Path("results"), help="results folder")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+@dataclass(frozen=True)
+class SolversSettings:
+    """Settings of ``tmpc bench solvers``.
+
+    Attributes
+    ----------
+    solvers:
+        Backends to run (default: the seven and the installed extras).
+    problems:
+        qpbenchmark problem names or family prefixes (default: all 62).
+    repeats:
+        Timed solves per (problem, solver), >= 1.
+    out:
+        Folder of ``solvers.csv`` and ``solvers_run/run.json`` (created).
+    quiet:
+        No progress bar.
+    """
+
+    solvers: tuple[str, ...] = ()
+    problems: tuple[str, ...] = ()
+    repeats: int = 5
+    out: Path = Path("results")
+    quiet: bool = False
+
+    def __post_init__(self) -> None:
+        if self.repeats < 1:
+            raise ConfigError(f"--repeats must be >= 1, got {self.repeats}")
 
 
 def family_of(problem: str) -> str:
@@ -68,30 +73,29 @@ def family_of(problem: str) -> str:
     return match.group(1) if match else problem
 
 
-def _choose_solvers(requested: str) -> list[str]:
+def _choose_solvers(names: tuple[str, ...]) -> list[str]:
     from tmpc.solvers import EXTRA_SOLVERS, SOLVERS, available_solvers
 
     installed = available_solvers()
-    if not requested:
+    if not names:
         return [s for s in SOLVERS + EXTRA_SOLVERS if s in installed]
-    names = [s.strip() for s in requested.split(",") if s.strip()]
     missing = [s for s in names if s not in installed]
     if missing:
         raise ConfigError(
             f"--solvers: {', '.join(missing)} not available; installed: {', '.join(installed)}"
         )
-    return names
+    return list(names)
 
 
-def _choose_problems(requested: str) -> list[str]:
+def _choose_problems(wanted: tuple[str, ...]) -> list[str]:
     from tmpc.qp.qpbenchmark import problem_names
 
     names = problem_names()
-    if not requested:
+    if not wanted:
         return names
-    wanted = [w.strip() for w in requested.split(",") if w.strip()]
     chosen = [n for n in names if any(n == w or family_of(n) == w for w in wanted)]
     if not chosen:
+        requested = ",".join(wanted)
         raise ConfigError(f"--problems {requested!r} matches none of {', '.join(names[:5])}, ...")
     return chosen
 
@@ -100,7 +104,7 @@ def _record(problem: str, solver: str, repeat: int, solution: Any) -> dict[str, 
     from tmpc.solvers import CONFORMANCE_EXCEPTIONS
 
     certificate = solution.certificate
-    residuals = dict.fromkeys(COLUMNS[7:12], float("nan"))
+    residuals = dict.fromkeys(RESIDUALS, float("nan"))
     if certificate is not None:
         residuals = {
             "primal_residual": certificate.primal_residual,
@@ -185,23 +189,21 @@ def summarise(frame: Any) -> Any:
     return pd.DataFrame(rows)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(settings: SolversSettings) -> int:
     """Run the benchmark, write the CSV and ``run.json``, print the table."""
     import pandas as pd
 
     from tmpc.provenance import write_run_info
 
-    if args.repeats < 1:
-        raise ConfigError(f"--repeats must be >= 1, got {args.repeats}")
-    solvers = _choose_solvers(args.solvers)
-    problems = _choose_problems(args.problems)
-    progress = not args.quiet and sys.stderr.isatty()
-    records = benchmark(solvers, problems, args.repeats, progress)
+    solvers = _choose_solvers(settings.solvers)
+    problems = _choose_problems(settings.problems)
+    progress = not settings.quiet and sys.stderr.isatty()
+    records = benchmark(solvers, problems, settings.repeats, progress)
     frame = pd.DataFrame.from_records(records, columns=list(COLUMNS))
-    out = Path(args.out)
+    out = settings.out
     out.mkdir(parents=True, exist_ok=True)
     frame.to_csv(out / "solvers.csv", index=False)
-    config = {"solvers": solvers, "problems": problems, "repeats": args.repeats}
+    config = {"solvers": solvers, "problems": problems, "repeats": settings.repeats}
     write_run_info(out / "solvers_run", config, command="tmpc bench solvers", threads=1)
     table = summarise(frame)
     with pd.option_context("display.width", 200, "display.max_columns", 20):

@@ -1,6 +1,6 @@
 """``tmpc bench inference``: latency of the deployed predictors, per robot and model.
 
-For every model folder under ``<models>/<robot>/`` (``tmpc train --out``) it
+For every model folder under ``<model_dir>/<robot>/`` (``tmpc train --out``) it
 times the **whole** ``predictor.predict(θ)`` call the pipeline makes once per
 MPC step — from a NumPy θ to the probabilities and the warm start, checks
 included — at batch 1 on one thread (``threadpoolctl`` and
@@ -22,49 +22,59 @@ Writes ``<out>/inference.csv`` and ``<out>/inference.run.json``.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from tmpc.errors import DataNotFoundError
+from tmpc.experiments.bench_settings import RobotBenchSettings
 
-__all__ = ["COLUMNS", "add_arguments", "run", "time_batch", "time_single"]
+__all__ = ["COLUMNS", "InferenceSettings", "run", "time_batch", "time_single"]
 
+#: Columns of ``inference.csv``: which predictor, its batch-1 latency, its batched latency.
 COLUMNS = (
-    "robot",
-    "model",
-    "backend",
-    "scope",
-    "warm_start",
-    "batch1_median_us",
-    "batch1_mean_us",
-    "batch1_p10_us",
-    "batch1_p90_us",
-    "batch_size",
-    "batch_per_instance_us",
-    "calls",
-    "threads",
-)
+    "robot", "model", "backend", "scope", "warm_start",
+    "batch1_median_us", "batch1_mean_us", "batch1_p10_us", "batch1_p90_us",
+    "batch_size", "batch_per_instance_us", "calls", "threads",
+)  # fmt: skip
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``tmpc bench inference``."""
-    parser.add_argument("--robots", default="upkie,crazyflie,atlas", help="comma-separated")
-    parser.add_argument("--models", type=Path, default=Path("models"), help="models folder")
-    parser.add_argument("--data", type=Path, default=Path("data"), help="datasets folder")
-    parser.add_argument("--out", type=Path, default=Path("results"), help="results folder")
-    parser.add_argument("--calls", type=int, default=5000, help="timed batch-1 calls")
-    parser.add_argument("--warmup", type=int, default=500, help="untimed calls first")
-    parser.add_argument("--batch", type=int, default=256, help="batch size of predict_batch")
-    parser.add_argument("--repeats", type=int, default=20, help="timed batches")
-    parser.add_argument("--backends", action="store_true", help="also time Π^c candidates")
-    parser.add_argument("--quiet", action="store_true", help="print only the table")
+@dataclass(frozen=True)
+class InferenceSettings(RobotBenchSettings):
+    """Settings of ``tmpc bench inference``.
+
+    Attributes
+    ----------
+    data_dir:
+        Folder with one dataset per robot: θ is cycled through its test split
+        (``robot.sample`` when the dataset is absent).
+    calls:
+        Timed batch-1 calls per predictor (at most 300 for scikit-learn models).
+    warmup:
+        Untimed calls before them.
+    batch:
+        Instances per ``predict_batch`` call.
+    repeats:
+        Timed ``predict_batch`` calls; the median is kept.
+    backends:
+        Also time the candidate runtimes of Π^c (``scope = candidate``).
+    quiet:
+        Print only the table.
+    """
+
+    data_dir: Path = Path("datasets")
+    calls: int = 5000
+    warmup: int = 500
+    batch: int = 256
+    repeats: int = 20
+    backends: bool = False
+    quiet: bool = False
 
 
 def time_single(
@@ -159,34 +169,34 @@ def _row(robot: str, model: str, backend: str, scope: str, warm: bool, single: n
     }
 
 
-def bench_robot(robot: str, args: argparse.Namespace) -> list[dict[str, Any]]:
-    """Rows of every predictor (and, with ``--backends``, candidate) of one robot."""
-    folder = args.models / robot
-    thetas = _thetas(robot, args.data, args.models, max(args.batch, 256))
-    batch = np.ascontiguousarray(np.resize(thetas, (args.batch, thetas.shape[1])))
+def bench_robot(robot: str, settings: InferenceSettings) -> list[dict[str, Any]]:
+    """Rows of every predictor (and, with ``backends``, candidate) of one robot."""
+    folder = settings.model_dir / robot
+    thetas = _thetas(robot, settings.data_dir, settings.model_dir, max(settings.batch, 256))
+    batch = np.ascontiguousarray(np.resize(thetas, (settings.batch, thetas.shape[1])))
     rows = []
     for model, backend, predictor in _predictors(folder):
         heavy = backend == "sklearn"
-        calls = min(args.calls, 300) if heavy else args.calls
+        calls = min(settings.calls, 300) if heavy else settings.calls
         single = time_single(
-            predictor.predict, thetas, calls, min(args.warmup, 50 if heavy else 10**9)
+            predictor.predict, thetas, calls, min(settings.warmup, 50 if heavy else 10**9)
         )
         per = time_batch(
-            predictor.predict_batch, batch, min(args.repeats, 5) if heavy else args.repeats
+            predictor.predict_batch, batch, min(settings.repeats, 5) if heavy else settings.repeats
         )
         warm = bool(getattr(predictor, "has_warm_start", False))
-        rows.append(_row(robot, model, backend, "predictor", warm, single, per, args.batch))
-        if not args.quiet:
+        rows.append(_row(robot, model, backend, "predictor", warm, single, per, settings.batch))
+        if not settings.quiet:
             print(f"  {robot:9s} {model:24s} {backend:9s} {rows[-1]['batch1_median_us']:9.1f} µs")
-    if args.backends:
+    if settings.backends:
         from tmpc.learn.runtimes import candidates
 
         for name, single_fn, batch_fn in candidates(folder / "transformer"):
-            single = time_single(single_fn, thetas, args.calls, args.warmup)
-            per = time_batch(batch_fn, batch, args.repeats)
+            single = time_single(single_fn, thetas, settings.calls, settings.warmup)
+            per = time_batch(batch_fn, batch, settings.repeats)
             rows.append(_row(robot, "transformer[classifier]", name, "candidate", False, single,
-                             per, args.batch))  # fmt: skip
-            if not args.quiet:
+                             per, settings.batch))  # fmt: skip
+            if not settings.quiet:
                 print(f"  {robot:9s} candidate {name:14s} {rows[-1]['batch1_median_us']:9.1f} µs")
     return rows
 
@@ -199,13 +209,12 @@ def _print_table(rows: list[dict[str, Any]]) -> None:
               f"{r['batch1_median_us']:18.1f} {r['batch_per_instance_us']:18.2f}")  # fmt: skip
 
 
-def run(args: argparse.Namespace) -> int:
+def run(settings: InferenceSettings) -> int:
     """Entry point of ``tmpc bench inference``."""
     from threadpoolctl import threadpool_limits
 
     from tmpc.provenance import run_info
 
-    robots = [r.strip() for r in args.robots.split(",") if r.strip()]
     rows: list[dict[str, Any]] = []
     with threadpool_limits(limits=1):
         try:
@@ -214,14 +223,15 @@ def run(args: argparse.Namespace) -> int:
             torch.set_num_threads(1)
         except ImportError:
             pass
-        for robot in robots:
-            rows += bench_robot(robot, args)
-    args.out.mkdir(parents=True, exist_ok=True)
-    with (args.out / "inference.csv").open("w", newline="") as handle:
+        for robot in settings.robots:
+            rows += bench_robot(robot, settings)
+    out = settings.out
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "inference.csv").open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=COLUMNS)
         writer.writeheader()
         writer.writerows(rows)
-    info = run_info(vars(args), command="tmpc bench inference")
-    (args.out / "inference.run.json").write_text(json.dumps(info, indent=2, default=str) + "\n")
+    info = run_info(settings, command="tmpc bench inference")
+    (out / "inference.run.json").write_text(json.dumps(info, indent=2, default=str) + "\n")
     _print_table(rows)
     return 0

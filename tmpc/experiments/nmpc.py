@@ -19,8 +19,8 @@ and prints the summary table (medians and means per K and method).
 
 from __future__ import annotations
 
-import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,25 +29,46 @@ import pandas as pd
 
 from tmpc.config import from_dict, load_yaml
 
-__all__ = ["add_arguments", "plot", "run", "summarise"]
+__all__ = ["NMPCBenchSettings", "plot", "run", "summarise"]
 
 #: Decimals of the summary columns.
 ROUNDING = {"median_ms": 2, "mean_ms": 2, "speedup": 2, "kept": 1, "rounds": 2}
 ROUNDING.update({name: 1 for name in ("success_%", "kkt_%", "fallback_%", "worse_%", "better_%")})
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """CLI options of ``tmpc bench nmpc``."""
-    parser.add_argument("--config", type=Path, help="YAML with BenchConfig fields")
-    parser.add_argument("--out", type=Path, default=Path("results/nmpc.csv"), help="CSV path")
-    parser.add_argument("--figures", type=Path, default=Path("figures"), help="figure folder")
-    parser.add_argument("--work", type=Path, help="dataset/model folder (runs/nmpc/<name>)")
-    parser.add_argument("--instances", type=int, help="test scenes per K (overrides the config)")
-    parser.add_argument("--retrain", action="store_true", help="regenerate data and model")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+@dataclass(frozen=True)
+class NMPCBenchSettings:
+    """Settings of ``tmpc bench nmpc``.
+
+    Attributes
+    ----------
+    config:
+        YAML file with :class:`tmpc.nmpc.experiment.BenchConfig` fields (problem,
+        scenario, dataset, model, K values, methods; default: its defaults).
+    out:
+        Path of the tidy CSV; ``nmpc_run/run.json`` goes beside it.
+    figures:
+        Folder of ``nmpc_time_vs_k.png`` and ``.pdf``.
+    work:
+        Folder of the NMPC dataset and model (default ``runs/nmpc/<config name>``).
+    instances:
+        Test scenes per K (default: the config's).
+    retrain:
+        Generate the dataset and train the model again, even when up to date.
+    quiet:
+        No progress bars.
+    """
+
+    config: Path | None = None
+    out: Path = Path("results/nmpc.csv")
+    figures: Path = Path("figures")
+    work: Path | None = None
+    instances: int | None = None
+    retrain: bool = False
+    quiet: bool = False
 
 
-def run(args: argparse.Namespace) -> int:
+def run(settings: NMPCBenchSettings) -> int:
     """Entry point of ``tmpc bench nmpc``."""
     from tmpc.config import apply_overrides
     from tmpc.experiments.clock import single_thread
@@ -56,31 +77,33 @@ def run(args: argparse.Namespace) -> int:
     from tmpc.nmpc.solve import NMPCSolver
     from tmpc.provenance import write_run_info
 
-    values: dict[str, Any] = load_yaml(args.config) if args.config else {}
+    values: dict[str, Any] = load_yaml(settings.config) if settings.config else {}
     config = from_dict(BenchConfig, values, where="nmpc bench config")
-    if args.instances is not None:
-        config = apply_overrides(config, {"instances": args.instances}, where="nmpc bench config")
-    work = args.work or Path("runs") / "nmpc" / config.name
+    if settings.instances is not None:
+        overrides = {"instances": settings.instances}
+        config = apply_overrides(config, overrides, where="nmpc bench config")
+    work = settings.work or Path("runs") / "nmpc" / config.name
     with single_thread():
         solver = NMPCSolver(NMPCProblem(config.problem))
-        progress_quiet = args.quiet or not sys.stderr.isatty()
-        model, _ = prepare_model(config, work, solver, args.retrain, progress_quiet)
+        progress_quiet = settings.quiet or not sys.stderr.isatty()
+        model, _ = prepare_model(config, work, solver, settings.retrain, progress_quiet)
         rows = run_experiment(config, model, solver, progress_quiet)
         frame = pd.DataFrame(rows, columns=COLUMNS)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    frame.to_csv(args.out, index=False)
+    out = settings.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    frame.to_csv(out, index=False)
     write_run_info(
-        args.out.parent / "nmpc_run",
+        out.parent / "nmpc_run",
         config,
         command="tmpc bench nmpc",
-        csv=str(args.out),
+        csv=str(out),
         devices=_devices(),
         model_metrics=model.metrics,
     )
-    paths = plot(frame, args.figures)
+    paths = plot(frame, settings.figures)
     print(summarise(frame).to_string(index=False))
     print(f"model validation: {_format_metrics(model.metrics)}")
-    print(f"wrote {args.out} and {', '.join(str(p) for p in paths)}")
+    print(f"wrote {out} and {', '.join(str(p) for p in paths)}")
     return 0
 
 

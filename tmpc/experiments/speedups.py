@@ -16,12 +16,14 @@ the test instances, as the paper's figures are:
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pandas as pd
 
 from tmpc import paper
 
-__all__ = ["format_table", "speedup_table"]
+__all__ = ["TABLE_HEADINGS", "format_table", "speedup_table"]
 
 END_TO_END = ("full_warm", "full_hot", "tmpc", "oracle", "kkt", "kkt_hot")
 
@@ -64,34 +66,31 @@ def speedup_table(sweep: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: Column of ``speedups.csv`` → heading of the printed table, in the printed order.
+TABLE_HEADINGS = {
+    "robot": "robot", "solver": "solver", "mean_full": "full ms", "mean_tmpc": "tmpc ms",
+    "mean_oracle": "oracle ms", "alpha": "alpha", "speedup_tmpc_paper": "x paper-formula",
+    "paper_speedup": "x paper", "speedup_tmpc": "x end-to-end", "speedup_oracle": "x oracle",
+    "speedup_kkt": "x kkt", "speedup_kkt_hot": "x kkt hot",
+}  # fmt: skip
+
+
+def _cell(column: str, value: Any) -> str:
+    """A table cell: names as they are, mean times in ms and α to 3 decimals, ratios to 2."""
+    if pd.isna(value):
+        return "-"
+    if column in ("robot", "solver"):
+        return str(value)
+    if column.startswith("mean_"):
+        return f"{float(value) * 1e3:.3f}"
+    return f"{float(value):.{3 if column == 'alpha' else 2}f}"
+
+
 def format_table(table: pd.DataFrame) -> str:
     """The speedup table as aligned text (times in ms)."""
-    columns = [
-        ("robot", "robot", "{}"),
-        ("solver", "solver", "{}"),
-        ("mean_full", "full ms", "{:.3f}"),
-        ("mean_tmpc", "tmpc ms", "{:.3f}"),
-        ("mean_oracle", "oracle ms", "{:.3f}"),
-        ("alpha", "alpha", "{:.3f}"),
-        ("speedup_tmpc_paper", "x paper-formula", "{:.2f}"),
-        ("paper_speedup", "x paper", "{:.2f}"),
-        ("speedup_tmpc", "x end-to-end", "{:.2f}"),
-        ("speedup_oracle", "x oracle", "{:.2f}"),
-        ("speedup_kkt", "x kkt", "{:.2f}"),
-        ("speedup_kkt_hot", "x kkt hot", "{:.2f}"),
-    ]
-    present = [c for c in columns if c[0] in table.columns]
-    header = [title for _, title, _ in present]
-    body = []
-    for _, record in table.iterrows():
-        cells = []
-        for key, _, fmt in present:
-            value = record[key]
-            scale = 1e3 if key.startswith("mean_") else 1.0
-            cells.append(
-                "-" if pd.isna(value) else fmt.format(value * scale if scale != 1 else value)
-            )
-        body.append(cells)
+    present = [column for column in TABLE_HEADINGS if column in table.columns]
+    header = [TABLE_HEADINGS[column] for column in present]
+    body = [[_cell(column, record[column]) for column in present] for _, record in table.iterrows()]
     widths = [
         max(len(h), *(len(r[i]) for r in body)) if body else len(h) for i, h in enumerate(header)
     ]

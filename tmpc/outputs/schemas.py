@@ -96,7 +96,7 @@ class Inputs:
     """
 
     results: Path
-    data: Path = Path("data")
+    data: Path = Path("datasets")
 
     def path(self, name: str) -> Path:
         """``results/<name>``."""

@@ -6,7 +6,10 @@
 
 ``solve`` validates the warm start, calls the adapter, then checks the KKT
 conditions of the answer with :func:`tmpc.qp.certificate.certify` at the solver's
-tolerance (:data:`CERTIFY_TOLERANCES`). A status flag alone is never trusted.
+tolerance (:attr:`SolverAdapter.certify_tolerances`). A status flag alone is never
+trusted. What each backend can do (warm starts, exactness, persistent workspace,
+known conformance exceptions) is stated as class attributes of its adapter,
+documented on :class:`SolverAdapter`.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from tmpc.errors import (
     TmpcError,
     UnboundedProblemError,
 )
-from tmpc.qp.certificate import PROFILES, Tolerances, certify
+from tmpc.qp.certificate import Tolerances, certify
 from tmpc.qp.program import QP
 from tmpc.qp.solution import (
     STATUS_FAILED,
@@ -52,38 +55,13 @@ SOLVERS: tuple[str, ...] = ("cvxopt", "daqp", "ecos", "highs", "piqp", "proxqp",
 #: Further backends, installed by the ``extras`` extra.
 EXTRA_SOLVERS: tuple[str, ...] = ("osqp", "clarabel", "quadprog")
 
-#: Tolerances at which each solver's answers are certified by default: what
-#: the backend reaches reliably with tmpc's default settings. Every solver
-#: certifies all of qpbenchmark's 62 MPC problems (but the exceptions below)
-#: and the named fixtures of the tests at the ``default`` profile (1e-6
-#: absolute + 1e-6 relative), measured with the versions of ``run.json`` by
-#: ``tmpc bench solvers`` and ``tests/test_solvers.py``.
-CERTIFY_TOLERANCES: dict[str, Tolerances] = {
-    name: PROFILES["default"] for name in SOLVERS + EXTRA_SOLVERS
-}
-
-_QUADPROG_DEFINITE = (
-    "quadprog's Goldfarb-Idnani method needs P positive definite; this P is singular "
-    "(it raises 'matrix G is not positive definite')"
-)
-_HIGHS_QUADCMPC = (
-    "HiGHS 1.16's active-set QP solver ends with primal infeasibilities ~1e-4 on this "
-    "singular-Hessian quadruped QP and reports 'Solve error' (with or without presolve, "
-    "with any qp_regularization_value; with 1e-9 it cycles)"
-)
-#: Known (solver, problem) pairs whose answer does not certify at the solver's
-#: tolerance, with the reason. Problems are qpbenchmark MPC names or the
-#: fixture names of ``tests/conftest.py``; the conformance tests expect these
-#: to fail (an exception that starts to pass is reported) and the benchmark
-#: marks them.
-CONFORMANCE_EXCEPTIONS: dict[tuple[str, str], str] = {
-    ("highs", "QUADCMPC3"): _HIGHS_QUADCMPC,
-    ("highs", "QUADCMPC4"): _HIGHS_QUADCMPC,
-    ("quadprog", "QUADCMPC3"): _QUADPROG_DEFINITE,
-    ("quadprog", "QUADCMPC4"): _QUADPROG_DEFINITE,
-    ("quadprog", "flat_direction"): _QUADPROG_DEFINITE,
-    ("quadprog", "lp"): _QUADPROG_DEFINITE,
-}
+# Derived from the adapter classes on first use (module ``__getattr__`` below),
+# so that importing tmpc.solvers does not import every adapter module.
+#: Each solver's :attr:`SolverAdapter.certify_tolerances`, by name.
+CERTIFY_TOLERANCES: dict[str, Tolerances]
+#: Every adapter's :attr:`SolverAdapter.conformance_exceptions` as
+#: ``(solver, problem) -> reason``: the pairs that do not certify at the solver's tolerance.
+CONFORMANCE_EXCEPTIONS: dict[tuple[str, str], str]
 
 
 _ADAPTER_MODULES = tuple(f"tmpc.solvers.{name}_" for name in SOLVERS + EXTRA_SOLVERS)
@@ -104,6 +82,21 @@ def _load_adapters() -> None:
                 if error.name != module:
                     raise
         _loaded = True
+
+
+def __getattr__(name: str) -> Any:
+    # CERTIFY_TOLERANCES and CONFORMANCE_EXCEPTIONS, computed from the registry (PEP 562)
+    if name == "CERTIFY_TOLERANCES":
+        _load_adapters()
+        return {solver: cls.certify_tolerances for solver, cls in registered().items()}
+    if name == "CONFORMANCE_EXCEPTIONS":
+        _load_adapters()
+        return {
+            (solver, problem): reason
+            for solver, cls in registered().items()
+            for problem, reason in cls.conformance_exceptions.items()
+        }
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def get_adapter(name: str) -> SolverAdapter:
@@ -141,8 +134,8 @@ def solve(
     settings:
         Backend settings overriding the adapter's defaults.
     tolerances:
-        Certification tolerances; the solver's entry of
-        :data:`CERTIFY_TOLERANCES` when omitted.
+        Certification tolerances; the adapter's
+        :attr:`~SolverAdapter.certify_tolerances` when omitted.
     check:
         When true (default), raise :class:`~tmpc.errors.InfeasibleProblemError`,
         :class:`~tmpc.errors.UnboundedProblemError` or
@@ -155,12 +148,11 @@ def solve(
     """
     _load_adapters()
     adapter = get_adapter(solver)
-    if warm_start is not None:
-        warm_start.check(qp)
-    merged = {**adapter.default_settings, **(settings or {})}
     try:
-        solution = adapter.solve(qp, warm_start, merged)
-    except TmpcError:
+        if warm_start is not None:
+            warm_start.check(qp)  # shapes and finiteness, before any backend sees it
+        solution = adapter.solve(qp, warm_start, settings or {})
+    except TmpcError:  # a bad warm start or setting, a missing backend
         raise
     except Exception as error:  # a backend crash: anything its binding raises
         if check:
@@ -173,21 +165,23 @@ def solve(
             None, None, None, STATUS_FAILED, solver, raw_status=f"{type(error).__name__}: {error}"
         )
     if solution.status == STATUS_OPTIMAL and solution.x is not None:
-        if tolerances is None:
-            tolerances = CERTIFY_TOLERANCES.get(solver, PROFILES["default"])
-        try:
-            solution.certificate = certify(
-                qp, solution.x, solution.y, tolerances, y_eq=solution.y_eq
-            )
-        except ValueError as error:  # NaN in the answer, wrong dual shape
-            solution.status = STATUS_UNCERTIFIED
-            solution.raw_status = f"{solution.raw_status}; {error}"
-        else:
-            if not solution.certificate.optimal:
-                solution.status = STATUS_UNCERTIFIED
+        _certify(solution, qp, adapter.certify_tolerances if tolerances is None else tolerances)
     if check:
         raise_for_status(solution, qp)
     return solution
+
+
+def _certify(solution: Solution, qp: QP, tolerances: Tolerances | str) -> None:
+    """Attach the certificate of an optimal ``solution``; ``"uncertified"`` when it fails."""
+    assert solution.x is not None
+    try:
+        solution.certificate = certify(qp, solution.x, solution.y, tolerances, y_eq=solution.y_eq)
+    except ValueError as error:  # NaN in the answer, wrong dual shape
+        solution.status = STATUS_UNCERTIFIED
+        solution.raw_status = f"{solution.raw_status}; {error}"
+    else:
+        if not solution.certificate.optimal:
+            solution.status = STATUS_UNCERTIFIED
 
 
 def raise_for_status(solution: Solution, qp: QP) -> None:

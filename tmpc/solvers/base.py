@@ -1,10 +1,17 @@
-"""What every solver adapter shares: the warm start, the solution, the registry.
+"""What every solver adapter shares: the capability facts, the template ``solve``, the registry.
 
 An adapter is one file per backend (``tmpc/solvers/<name>_.py``) holding a
-subclass of :class:`SolverAdapter` registered with :func:`register`. It turns a
-:class:`~tmpc.qp.program.QP` into the backend's data, calls it, and returns a raw
-:class:`Solution` with the duals in tmpc's convention (``y >= 0`` for the rows
-``G z <= h`` in row order). :func:`tmpc.solvers.solve` certifies the result.
+subclass of :class:`SolverAdapter` registered with :func:`register`. The
+subclass states what the backend can do as class attributes and writes one
+hook, :meth:`SolverAdapter._call`: turn a :class:`~tmpc.qp.program.QP` into
+the backend's data, call it, and return a :class:`RawAnswer` with the duals in
+tmpc's convention (``y >= 0`` for the rows ``G z <= h`` in row order).
+
+:meth:`SolverAdapter.solve` does the rest, the same for every backend: it
+checks the warm start, merges the settings into the defaults, owns the two
+clocks (:class:`Timer`), diagnoses failures of backends that cannot tell an
+infeasible QP from a numerical failure, and builds the :class:`Solution`.
+:func:`tmpc.solvers.solve` then certifies it.
 """
 
 from __future__ import annotations
@@ -12,21 +19,127 @@ from __future__ import annotations
 import importlib
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from tmpc.errors import SolverNotAvailableError
+import numpy as np
+from numpy.typing import NDArray
+
+from tmpc.errors import InfeasibleProblemError, SolverNotAvailableError
+from tmpc.qp.certificate import PROFILES, Tolerances
 from tmpc.qp.program import QP
-from tmpc.qp.solution import Solution, WarmStart
+from tmpc.qp.solution import (
+    STATUS_FAILED,
+    STATUS_INFEASIBLE,
+    STATUS_MAX_ITER,
+    STATUS_OPTIMAL,
+    STATUS_UNBOUNDED,
+    Solution,
+    WarmStart,
+)
+from tmpc.solvers.support import diagnosed
 
 __all__ = [
+    "RawAnswer",
+    "Settings",
     "SolverAdapter",
+    "Timer",
     "get_adapter",
     "register",
     "registered",
+    "status_map",
     "stopwatch",
 ]
+
+#: Backend settings by name: an adapter's defaults updated with the caller's.
+Settings = dict[str, Any]
+
+
+def status_map(
+    *,
+    optimal: Iterable[Any] = (),
+    infeasible: Iterable[Any] = (),
+    unbounded: Iterable[Any] = (),
+    max_iter: Iterable[Any] = (),
+) -> dict[Any, str]:
+    """The tmpc status of each of a backend's status codes, listed by tmpc status.
+
+    Codes not listed mean ``"failed"``: look them up with
+    ``.get(code, STATUS_FAILED)``.
+    """
+    groups = {
+        STATUS_OPTIMAL: optimal,
+        STATUS_INFEASIBLE: infeasible,
+        STATUS_UNBOUNDED: unbounded,
+        STATUS_MAX_ITER: max_iter,
+    }
+    return {code: status for status, codes in groups.items() for code in codes}
+
+
+@dataclass
+class RawAnswer:
+    """What one backend call returned, in tmpc's conventions, before timing and naming.
+
+    Attributes
+    ----------
+    status:
+        One of the ``STATUS_*`` values of :mod:`tmpc.qp.solution`.
+    raw_status:
+        The backend's own status code or message (or the exception it raised).
+    iterations:
+        Iterations reported by the backend (``-1`` when it reports none).
+    warm_start_used:
+        True only when the backend really consumed (part of) the warm start.
+    x, y, y_eq:
+        The primal answer and the duals (``y >= 0`` per ``G`` row in row
+        order, ``y_eq`` per ``A`` row); kept only when ``status`` is optimal.
+    """
+
+    status: str
+    raw_status: Any = None
+    iterations: int = -1
+    warm_start_used: bool = False
+    x: NDArray[np.float64] | None = None
+    y: NDArray[np.float64] | None = None
+    y_eq: NDArray[np.float64] | None = None
+
+    @classmethod
+    def from_error(cls, error: Exception, status: str = STATUS_FAILED) -> RawAnswer:
+        """The answer to a call the backend refused with ``error`` (kept in ``raw_status``)."""
+        return cls(status, f"{type(error).__name__}: {error}")
+
+
+class _Phase:
+    """A clock that adds the seconds spent inside each ``with`` block (``time.perf_counter``)."""
+
+    __slots__ = ("_start", "seconds")
+
+    def __init__(self) -> None:
+        self.seconds = 0.0
+        self._start = 0.0
+
+    def __enter__(self) -> None:
+        self._start = time.perf_counter()
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.seconds += time.perf_counter() - self._start
+
+
+class Timer:
+    """The two clocks of a :class:`Solution`, handed by the template to each backend call.
+
+    ``with timer.setup:`` wraps converting the QP and setting the backend up
+    (``Solution.setup_time``), ``with timer.solve:`` the backend's solve calls
+    (``Solution.solve_time``); blocks of the same clock add up (a retry).
+    """
+
+    __slots__ = ("setup", "solve")
+
+    def __init__(self) -> None:
+        self.setup = _Phase()
+        self.solve = _Phase()
 
 
 class SolverAdapter(ABC):
@@ -42,6 +155,34 @@ class SolverAdapter(ABC):
         What to run when the module is missing.
     uses_primal_start, uses_dual_start, uses_working_set:
         Which parts of a :class:`WarmStart` the backend consumes.
+    exact_vertex:
+        True for exact active-set methods: an optimal answer is the vertex of
+        its active set to rounding, so it is never polished.
+    exact_hot:
+        True when answers from the persistent workspace are exact too (DAQP's
+        are; qpOASES' hot starts can end 1e-4 off the vertex while certified).
+    persistent_workspace:
+        True when the adapter has ``sequence(settings)``, a workspace that
+        solves a stream of QPs with the same matrices, each started from the
+        previous answer (only such adapters define ``sequence``).
+    detects_infeasibility:
+        True when the backend itself reports infeasible and unbounded QPs.
+        Otherwise a ``"failed"`` or ``"max_iter"`` answer is diagnosed by two
+        small linear programs (:func:`tmpc.solvers.support.diagnosed`), whose
+        time counts in ``solve_time``.
+    certify_tolerances:
+        Tolerances at which the solver's answers are certified by default:
+        what the backend reaches reliably with :attr:`default_settings`.
+        Every solver certifies all of qpbenchmark's 62 MPC problems (but its
+        :attr:`conformance_exceptions`) and the named fixtures of the tests
+        at the ``default`` profile (1e-6 absolute + 1e-6 relative), measured
+        with the versions of ``run.json`` by ``tmpc bench solvers`` and
+        ``tests/test_solvers.py``.
+    conformance_exceptions:
+        Problems whose answer does not certify at :attr:`certify_tolerances`,
+        with the reason: qpbenchmark MPC names or the fixture names of
+        ``tests/conftest.py``. The conformance tests expect these to fail (an
+        exception that starts to pass is reported) and the benchmark marks them.
     default_settings:
         Backend settings tmpc uses unless the caller overrides them (tight
         tolerances, silence).
@@ -53,6 +194,12 @@ class SolverAdapter(ABC):
     uses_primal_start: ClassVar[bool] = False
     uses_dual_start: ClassVar[bool] = False
     uses_working_set: ClassVar[bool] = False
+    exact_vertex: ClassVar[bool] = False
+    exact_hot: ClassVar[bool] = False
+    persistent_workspace: ClassVar[bool] = False
+    detects_infeasibility: ClassVar[bool] = False
+    certify_tolerances: ClassVar[Tolerances] = PROFILES["default"]
+    conformance_exceptions: ClassVar[dict[str, str]] = {}
     default_settings: ClassVar[dict[str, Any]] = {}
 
     @classmethod
@@ -64,15 +211,79 @@ class SolverAdapter(ABC):
             return False
         return True
 
-    @abstractmethod
     def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
         """Solve ``qp`` and return a raw (uncertified) :class:`Solution`.
 
-        ``settings`` is :attr:`default_settings` updated with the caller's.
-        The adapter must not raise for an infeasible, unbounded or failed
-        solve: it returns the matching status, and keeps any exception of the
-        backend in ``raw_status``.
+        Parameters
+        ----------
+        qp:
+            The problem.
+        warm_start:
+            A guess, already validated against ``qp`` (:func:`tmpc.solvers.solve`
+            checks it; the execution loop builds it itself); each backend uses
+            what it can.
+        settings:
+            Overrides of :attr:`default_settings` (merged here).
+
+        Returns
+        -------
+        Solution
+            With ``setup_time`` (converting and setting up) and ``solve_time``
+            (inside the backend's solve calls, plus any failure diagnosis).
+            An infeasible, unbounded or failed solve is a status, not an
+            exception; a refusal of the backend is kept in ``raw_status``.
         """
+        timer = Timer()
+        try:
+            raw = self._call(qp, warm_start, {**self.default_settings, **settings}, timer)
+        except InfeasibleProblemError as proof:  # found while converting: the backend not called
+            raw = RawAnswer(STATUS_INFEASIBLE, str(proof), 0)
+        return self.to_solution(qp, raw, timer)
+
+    @abstractmethod
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """Convert ``qp``, call the backend, and translate its answer: the adapter's own part.
+
+        Parameters
+        ----------
+        qp:
+            The problem.
+        warm:
+            The caller's warm start, already checked against ``qp``.
+        settings:
+            :attr:`default_settings` updated with the caller's.
+        timer:
+            Conversion and set-up run inside ``with timer.setup:``, the
+            backend's solve calls inside ``with timer.solve:``.
+
+        Returns
+        -------
+        RawAnswer
+            For an infeasible, unbounded or failed solve too: the matching
+            status, with any exception of the backend in ``raw_status``. A
+            conversion that proves the QP infeasible (crossed limits,
+            :func:`tmpc.solvers.support.limits_form`) may raise
+            :class:`~tmpc.errors.InfeasibleProblemError` instead: its message
+            becomes the ``raw_status`` of an ``"infeasible"`` answer.
+        """
+
+    @classmethod
+    def to_solution(cls, qp: QP, raw: RawAnswer, timer: Timer) -> Solution:
+        """The :class:`Solution` of ``raw``: timed, named, diagnosed (see the class doc)."""
+        optimal = raw.status == STATUS_OPTIMAL
+        solution = Solution(
+            x=raw.x if optimal else None,
+            y=raw.y if optimal else None,
+            y_eq=raw.y_eq if optimal else None,
+            status=raw.status,
+            solver=cls.name,
+            iterations=raw.iterations,
+            setup_time=timer.setup.seconds,
+            solve_time=timer.solve.seconds,
+            warm_start_used=raw.warm_start_used,
+            raw_status=raw.raw_status,
+        )
+        return solution if cls.detects_infeasibility else diagnosed(solution, qp)
 
 
 _REGISTRY: dict[str, type[SolverAdapter]] = {}

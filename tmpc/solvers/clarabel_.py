@@ -19,35 +19,38 @@ certification.
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import (
-    STATUS_FAILED,
-    STATUS_INFEASIBLE,
-    STATUS_MAX_ITER,
-    STATUS_OPTIMAL,
-    STATUS_UNBOUNDED,
-    Solution,
-    WarmStart,
-)
-from tmpc.solvers.base import SolverAdapter, register
-from tmpc.solvers.support import diagnosed, upper_csc
+from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
+from tmpc.solvers.support import upper_csc
 
-_STATUS = {
-    "Solved": STATUS_OPTIMAL,
-    "AlmostSolved": STATUS_OPTIMAL,
-    "PrimalInfeasible": STATUS_INFEASIBLE,
-    "AlmostPrimalInfeasible": STATUS_INFEASIBLE,
-    "DualInfeasible": STATUS_UNBOUNDED,
-    "AlmostDualInfeasible": STATUS_UNBOUNDED,
-    "MaxIterations": STATUS_MAX_ITER,
-    "MaxTime": STATUS_MAX_ITER,
-}
+_STATUS = status_map(
+    optimal=("Solved", "AlmostSolved"),
+    infeasible=("PrimalInfeasible", "AlmostPrimalInfeasible"),
+    unbounded=("DualInfeasible", "AlmostDualInfeasible"),
+    max_iter=("MaxIterations", "MaxTime"),
+)
+
+
+def _cone_data(clarabel: Any, qp: QP) -> tuple[sp.csc_matrix, np.ndarray, list[Any]]:
+    """``(A, b, cones)``: the equality rows in a zero cone, then ``G z <= h`` in an orthant."""
+    blocks, rhs, cones = [], [], []
+    if qp.A is not None:
+        assert qp.b is not None
+        blocks.append(qp.A)
+        rhs.append(qp.b)
+        cones.append(clarabel.ZeroConeT(qp.p))
+    if qp.m:
+        blocks.append(qp.G)
+        rhs.append(qp.h)
+        cones.append(clarabel.NonnegativeConeT(qp.m))
+    A = sp.csc_matrix(np.vstack(blocks)) if blocks else sp.csc_matrix((0, qp.n))
+    return A, np.concatenate(rhs) if rhs else np.zeros(0), cones
 
 
 @register
@@ -66,58 +69,28 @@ class ClarabelAdapter(SolverAdapter):
         "max_iter": 200,
     }
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
-        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
-        return diagnosed(self._solve(qp, warm_start, settings), qp)
-
-    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """Clarabel's ``DefaultSolver`` on the cone data; its ``z`` holds both duals."""
         import clarabel
 
-        start = time.perf_counter()
-        blocks, rhs, cones = [], [], []
-        if qp.A is not None:
-            assert qp.b is not None
-            blocks.append(qp.A)
-            rhs.append(qp.b)
-            cones.append(clarabel.ZeroConeT(qp.p))
-        if qp.m:
-            blocks.append(qp.G)
-            rhs.append(qp.h)
-            cones.append(clarabel.NonnegativeConeT(qp.m))
-        A = sp.csc_matrix(np.vstack(blocks)) if blocks else sp.csc_matrix((0, qp.n))
-        b = np.concatenate(rhs) if rhs else np.zeros(0)
-        options = clarabel.DefaultSettings()
-        options.verbose = False
-        for key, value in settings.items():
-            setattr(options, key, value)
-        try:
-            solver = clarabel.DefaultSolver(upper_csc(qp.P), qp.q, A, b, cones, options)
-        except (ValueError, RuntimeError, TypeError) as error:
-            return Solution(
-                None, None, None, STATUS_FAILED, self.name, -1, time.perf_counter() - start,
-                raw_status=f"{type(error).__name__}: {error}",
-            )  # fmt: skip
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        result = solver.solve()
-        solve_time = time.perf_counter() - start
+        with timer.setup:
+            A, b, cones = _cone_data(clarabel, qp)
+            options = clarabel.DefaultSettings()
+            options.verbose = False
+            for key, value in settings.items():
+                setattr(options, key, value)
+            try:
+                solver = clarabel.DefaultSolver(upper_csc(qp.P), qp.q, A, b, cones, options)
+            except (ValueError, RuntimeError, TypeError) as error:
+                return RawAnswer.from_error(error)
+        with timer.solve:
+            result = solver.solve()
         raw = str(result.status)
-        status = _STATUS.get(raw, STATUS_FAILED)
-        iterations = int(result.iterations)
-        if status != STATUS_OPTIMAL:
-            return Solution(
-                None, None, None, status, self.name, iterations, setup_time, solve_time,
-                raw_status=raw,
-            )  # fmt: skip
-        z = np.asarray(result.z, dtype=float)
-        return Solution(
-            x=np.array(result.x, dtype=float),
-            y=z[qp.p :].copy(),
-            y_eq=z[: qp.p].copy() if qp.p else None,
-            status=status,
-            solver=self.name,
-            iterations=iterations,
-            setup_time=setup_time,
-            solve_time=solve_time,
-            raw_status=raw,
-        )
+        answer = RawAnswer(_STATUS.get(raw, STATUS_FAILED), raw, int(result.iterations))
+        if answer.status == STATUS_OPTIMAL:
+            # z: the zero-cone part (free) is y_eq, the orthant part (>= 0) is y, unchanged
+            z = np.asarray(result.z, dtype=float)
+            answer.x = np.array(result.x, dtype=float)
+            answer.y = z[qp.p :].copy()
+            answer.y_eq = z[: qp.p].copy() if qp.p else None
+        return answer

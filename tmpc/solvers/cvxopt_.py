@@ -26,21 +26,20 @@ it is; that time is included in ``solve_time``.
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import STATUS_FAILED, STATUS_MAX_ITER, STATUS_OPTIMAL, Solution, WarmStart
-from tmpc.solvers.base import SolverAdapter, register
-from tmpc.solvers.support import diagnosed
+from tmpc.qp.solution import STATUS_FAILED, STATUS_MAX_ITER, STATUS_OPTIMAL, WarmStart
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register
 
 #: Smallest slack / dual handed to CVXOPT in a warm start (it needs the interior).
 INTERIOR_MARGIN = 1e-8
 
 
 def _initial_values(qp: QP, warm_start: WarmStart | None, matrix: Any) -> dict[str, Any] | None:
+    """CVXOPT's ``initvals``: ``x`` with its slack, ``z`` from ``y``, kept inside the cone."""
     if warm_start is None or (warm_start.x is None and warm_start.y is None):
         return None
     values: dict[str, Any] = {}
@@ -73,56 +72,40 @@ class CvxoptAdapter(SolverAdapter):
         "maxiters": 100,
     }
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """``solvers.qp`` (``coneqp``) on dense data; a warm start that fails is retried cold."""
         from cvxopt import matrix, solvers
 
-        start = time.perf_counter()
-        args = [matrix(qp.P), matrix(qp.q)]
-        constraints: dict[str, Any] = {}
-        if qp.m:
-            constraints["G"], constraints["h"] = matrix(qp.G), matrix(qp.h)
-        if qp.A is not None:
-            assert qp.b is not None
-            constraints["A"], constraints["b"] = matrix(qp.A), matrix(qp.b)
-        initvals = _initial_values(qp, warm_start, matrix)
-        options = {**settings, "show_progress": False}
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        try:
-            result = solvers.qp(*args, initvals=initvals, options=options, **constraints)
-            if initvals is not None and result["status"] != "optimal":
-                initvals = None  # a poor start: solve cold before giving up
-                result = solvers.qp(*args, options=options, **constraints)
-        except (ValueError, ArithmeticError) as error:
-            return self._failed(qp, f"{type(error).__name__}: {error}", start, setup_time)
-        solve_time = time.perf_counter() - start
+        with timer.setup:
+            args = [matrix(qp.P), matrix(qp.q)]
+            constraints: dict[str, Any] = {}
+            if qp.m:
+                constraints["G"], constraints["h"] = matrix(qp.G), matrix(qp.h)
+            if qp.A is not None:
+                assert qp.b is not None
+                constraints["A"], constraints["b"] = matrix(qp.A), matrix(qp.b)
+            initvals = _initial_values(qp, warm, matrix)
+            options = {**settings, "show_progress": False}
+        with timer.solve:
+            try:
+                result = solvers.qp(*args, initvals=initvals, options=options, **constraints)
+                if initvals is not None and result["status"] != "optimal":
+                    initvals = None  # a poor start: solve cold before giving up
+                    result = solvers.qp(*args, options=options, **constraints)
+            except (ValueError, ArithmeticError) as error:  # e.g. a singular KKT system
+                return RawAnswer.from_error(error)
         raw = str(result["status"])
         iterations = int(result.get("iterations", -1))
         if raw != "optimal":
             limit = iterations >= int(options.get("maxiters", 100))
-            failed = self._failed(
-                qp, raw, start, setup_time, STATUS_MAX_ITER if limit else STATUS_FAILED
-            )
-            failed.iterations = iterations
-            return failed
-        return Solution(
+            return RawAnswer(STATUS_MAX_ITER if limit else STATUS_FAILED, raw, iterations)
+        # z (of G, >= 0) and y (of A) are tmpc's y and y_eq unchanged
+        return RawAnswer(
+            STATUS_OPTIMAL,
+            raw,
+            iterations,
+            initvals is not None,
             x=np.array(result["x"]).ravel(),
             y=np.array(result["z"]).ravel() if qp.m else np.zeros(0),
             y_eq=np.array(result["y"]).ravel() if qp.p else None,
-            status=STATUS_OPTIMAL,
-            solver=self.name,
-            iterations=iterations,
-            setup_time=setup_time,
-            solve_time=solve_time,
-            warm_start_used=initvals is not None,
-            raw_status=raw,
         )
-
-    def _failed(
-        self, qp: QP, raw: str, start: float, setup_time: float, status: str = STATUS_FAILED
-    ) -> Solution:
-        solve_time = time.perf_counter() - start
-        failed = Solution(
-            None, None, None, status, self.name, -1, setup_time, solve_time, False, raw
-        )
-        return diagnosed(failed, qp)

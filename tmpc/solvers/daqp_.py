@@ -15,37 +15,23 @@ upper active, ``< 0`` lower active) and are mapped to one ``y >= 0`` per row.
 
 from __future__ import annotations
 
-import time
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import (
-    STATUS_FAILED,
-    STATUS_INFEASIBLE,
-    STATUS_MAX_ITER,
-    STATUS_OPTIMAL,
-    STATUS_UNBOUNDED,
-    Solution,
-    WarmStart,
-)
+from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, Solution, WarmStart
 from tmpc.qp.twosided import TwoSidedForm, to_two_sided
-from tmpc.solvers.base import SolverAdapter, register
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
 
 DAQP_INF = 1e30
 SENSE_ACTIVE = 1
 SENSE_LOWER = 2
 SENSE_EQUALITY = 5
 EXITFLAG_OVERDETERMINED = -6
-_STATUS = {
-    1: STATUS_OPTIMAL,
-    2: STATUS_OPTIMAL,
-    -1: STATUS_INFEASIBLE,
-    -3: STATUS_UNBOUNDED,
-    -4: STATUS_MAX_ITER,
-}
+_STATUS = status_map(optimal=(1, 2), infeasible=(-1,), unbounded=(-3,), max_iter=(-4,))
 
 
 def daqp_arrays(
@@ -82,6 +68,58 @@ def working_set_sense(
     return flagged
 
 
+@dataclass(slots=True)
+class DaqpData:
+    """``qp`` in DAQP's form, with the two-sided form that maps the duals back.
+
+    Attributes
+    ----------
+    form:
+        The two-sided form of ``qp``'s inequality rows.
+    rows:
+        ``(A, bupper, blower)`` of ``daqp.solve``: simple bounds, general rows,
+        then the equality rows (``blower = bupper = b``).
+    cold_sense:
+        The ``sense`` flags of a cold start (equalities marked).
+    guess:
+        ``cold_sense`` with ``WarmStart.active`` marked as the initial working
+        set, or ``None`` without one.
+    """
+
+    form: TwoSidedForm
+    rows: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+    cold_sense: NDArray[np.int32]
+    guess: NDArray[np.int32] | None
+
+    @classmethod
+    def of(cls, qp: QP, warm_start: WarmStart | None) -> DaqpData:
+        """Convert ``qp``, marking ``warm_start.active`` (if any) as the working set."""
+        form = to_two_sided(qp)
+        A, bupper, blower, cold_sense = daqp_arrays(qp, form)
+        guess = None
+        if warm_start is not None and warm_start.active is not None:
+            guess = working_set_sense(form, cold_sense, warm_start.active)
+        return cls(form, (A, bupper, blower), cold_sense, guess)
+
+    @property
+    def sense(self) -> NDArray[np.int32]:
+        """The flags to start from: the guess if any, otherwise a cold start."""
+        return self.cold_sense if self.guess is None else self.guess
+
+    def answer(self, qp: QP, x: Any, exitflag: Any, info: dict[str, Any], warm: bool) -> RawAnswer:
+        """DAQP's ``(x, exitflag, info)`` in tmpc's conventions."""
+        status = _STATUS.get(int(exitflag), STATUS_FAILED)
+        raw = RawAnswer(status, int(exitflag), int(info.get("iterations", -1)), warm)
+        if status == STATUS_OPTIMAL:
+            # lam: DAQP's signed multiplier per constraint (> 0 upper side active, < 0 lower),
+            # bounds and general rows first, then the equalities (tmpc's y_eq, same sign)
+            lam = np.asarray(info.get("lam", np.zeros(self.cold_sense.size)), dtype=float)
+            raw.x = np.asarray(x, dtype=float)
+            raw.y = self.form.row_duals(lam)
+            raw.y_eq = lam[lam.size - qp.p :].copy() if qp.p else None
+        return raw
+
+
 @register
 class DaqpAdapter(SolverAdapter):
     """DAQP through its own Python API (``daqp.solve``)."""
@@ -90,42 +128,27 @@ class DaqpAdapter(SolverAdapter):
     module = "daqp"
     install_hint = "pip install daqp"
     uses_working_set = True
+    exact_vertex = True
+    exact_hot = True
+    persistent_workspace = True
+    detects_infeasibility = True
     default_settings: ClassVar[dict[str, Any]] = {"primal_tol": 1e-9, "dual_tol": 1e-12}
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """``daqp.solve``; a working-set guess DAQP rejects (exit flag -6) is retried cold."""
         import daqp
 
-        start = time.perf_counter()
-        form = to_two_sided(qp)
-        A, bupper, blower, cold_sense = daqp_arrays(qp, form)
-        sense = cold_sense
-        use_working_set = warm_start is not None and warm_start.active is not None
-        if use_working_set:
-            assert warm_start is not None and warm_start.active is not None
-            sense = working_set_sense(form, cold_sense, warm_start.active)
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        x, _, exitflag, info = daqp.solve(qp.P, qp.q, A, bupper, blower, sense, **settings)
-        if use_working_set and exitflag == EXITFLAG_OVERDETERMINED:
-            use_working_set = False
-            x, _, exitflag, info = daqp.solve(qp.P, qp.q, A, bupper, blower, cold_sense, **settings)
-        solve_time = time.perf_counter() - start
-        status = _STATUS.get(int(exitflag), STATUS_FAILED)
-        lam = np.asarray(info.get("lam", np.zeros(bupper.size)), dtype=float)
-        optimal = status == STATUS_OPTIMAL
-        n_eq = qp.p
-        return Solution(
-            x=np.asarray(x, dtype=float) if optimal else None,
-            y=form.row_duals(lam) if optimal else None,
-            y_eq=lam[lam.size - n_eq :].copy() if optimal and n_eq else None,
-            status=status,
-            solver=self.name,
-            iterations=int(info.get("iterations", -1)),
-            setup_time=setup_time,
-            solve_time=solve_time,
-            warm_start_used=use_working_set,
-            raw_status=int(exitflag),
-        )
+        with timer.setup:
+            data = DaqpData.of(qp, warm)
+        used = data.guess is not None
+        with timer.solve:
+            x, _, exitflag, info = daqp.solve(qp.P, qp.q, *data.rows, data.sense, **settings)
+            if used and exitflag == EXITFLAG_OVERDETERMINED:  # a rejected guess: solve cold
+                used = False
+                x, _, exitflag, info = daqp.solve(
+                    qp.P, qp.q, *data.rows, data.cold_sense, **settings
+                )
+        return data.answer(qp, x, exitflag, info, used)
 
     @staticmethod
     def sequence(settings: dict[str, Any] | None = None) -> DaqpSequence:
@@ -157,6 +180,7 @@ class DaqpSequence:
         self._matrices: tuple[Any, ...] | None = None
 
     def _same(self, qp: QP) -> bool:
+        """True when ``qp`` shares the workspace's matrices (by identity) and row count."""
         if self._matrices is None:
             return False
         P, G, A, m = self._matrices
@@ -164,45 +188,29 @@ class DaqpSequence:
 
     def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution:
         """Update and solve when the matrices match the previous QP's, otherwise set up."""
+        timer = Timer()
+        with timer.setup:
+            data = DaqpData.of(qp, warm_start)
+            ok = self._update(qp, data) if self._same(qp) else self._setup(qp, data)
+        with timer.solve:
+            x, _, exitflag, info = self._model.solve() if ok else (None, 0, 0, {})
+        raw = data.answer(qp, x, exitflag, info, data.guess is not None)
+        if raw.status != STATUS_OPTIMAL:
+            self._matrices = None
+        return DaqpAdapter.to_solution(qp, raw, timer)
+
+    def _update(self, qp: QP, data: DaqpData) -> bool:
+        """New ``q``, limits (and ``sense`` with a guess) in the workspace; True when accepted."""
+        _, bupper, blower = data.rows
+        flag = self._model.update(f=qp.q, bupper=bupper, blower=blower, sense=data.guess)
+        return bool(flag >= 0)
+
+    def _setup(self, qp: QP, data: DaqpData) -> bool:
+        """A fresh workspace for ``qp``'s matrices; True when DAQP accepted them."""
         import daqp
 
-        start = time.perf_counter()
-        form = to_two_sided(qp)
-        A, bupper, blower, sense = daqp_arrays(qp, form)
-        use_working_set = warm_start is not None and warm_start.active is not None
-        if use_working_set:
-            assert warm_start is not None and warm_start.active is not None
-            sense = working_set_sense(form, sense, warm_start.active)
-        if self._same(qp):
-            ok = (
-                self._model.update(
-                    f=qp.q, bupper=bupper, blower=blower, sense=sense if use_working_set else None
-                )
-                >= 0
-            )
-        else:
-            self._model = daqp.Model()
-            ok = self._model.setup(qp.P, qp.q, A, bupper, blower, sense)[0] >= 0
-            self._model.settings = {**self._model.settings, **self.settings}
-            self._matrices = (qp.P, qp.G, qp.A, qp.m)
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        x, _, exitflag, info = self._model.solve() if ok else (None, 0, 0, {})
-        solve_time = time.perf_counter() - start
-        status = _STATUS.get(int(exitflag), STATUS_FAILED)
-        if status != STATUS_OPTIMAL:
-            self._matrices = None
-        optimal = status == STATUS_OPTIMAL
-        lam = np.asarray(info.get("lam", np.zeros(bupper.size)), dtype=float)
-        return Solution(
-            x=np.asarray(x, dtype=float) if optimal else None,
-            y=form.row_duals(lam) if optimal else None,
-            y_eq=lam[lam.size - qp.p :].copy() if optimal and qp.p else None,
-            status=status,
-            solver="daqp",
-            iterations=int(info.get("iterations", -1)),
-            setup_time=setup_time,
-            solve_time=solve_time,
-            warm_start_used=use_working_set,
-            raw_status=int(exitflag),
-        )
+        self._model = daqp.Model()
+        ok = self._model.setup(qp.P, qp.q, *data.rows, data.sense)[0] >= 0
+        self._model.settings = {**self._model.settings, **self.settings}
+        self._matrices = (qp.P, qp.G, qp.A, qp.m)
+        return bool(ok)

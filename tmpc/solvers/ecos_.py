@@ -39,7 +39,6 @@ ECOS has no warm start at all (the Python ``ecos.solve`` takes none):
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
@@ -48,31 +47,14 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import (
-    STATUS_FAILED,
-    STATUS_INFEASIBLE,
-    STATUS_MAX_ITER,
-    STATUS_OPTIMAL,
-    STATUS_UNBOUNDED,
-    Solution,
-    WarmStart,
-)
-from tmpc.solvers.base import SolverAdapter, register
-from tmpc.solvers.support import diagnosed
+from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
 
 #: Eigenvalues below this times the largest are treated as zero in ``F``.
 RANK_TOLERANCE = 1e-12
 #: ``q⊥`` below this (relative to ``|q|``) counts as zero: the norm form applies.
 NULL_TOLERANCE = 1e-12
-_STATUS = {
-    0: STATUS_OPTIMAL,
-    10: STATUS_OPTIMAL,
-    1: STATUS_INFEASIBLE,
-    11: STATUS_INFEASIBLE,
-    2: STATUS_UNBOUNDED,
-    12: STATUS_UNBOUNDED,
-    -1: STATUS_MAX_ITER,
-}
+_STATUS = status_map(optimal=(0, 10), infeasible=(1, 11), unbounded=(2, 12), max_iter=(-1,))
 
 
 def hessian_factor(
@@ -152,49 +134,31 @@ class EcosAdapter(SolverAdapter):
         "max_iters": 100,
     }
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
-        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
-        return diagnosed(self._solve(qp, warm_start, settings), qp)
-
-    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """``ecos.solve`` on the SOCP of :func:`socp_data`; norm-form duals rescaled by ``s*``."""
         import ecos
 
-        start = time.perf_counter()
-        c, G, h, dims, norm_form = socp_data(qp)
-        equality: tuple[Any, ...] = ()
-        if qp.A is not None:
-            A = sp.hstack([sp.csc_matrix(qp.A), sp.csc_matrix((qp.p, 1))], format="csc")
-            equality = (A, qp.b)
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        try:
-            result = ecos.solve(c, G, h, dims, *equality, verbose=False, **settings)
-        except (ValueError, TypeError, ArithmeticError) as error:
-            return Solution(
-                None,
-                None,
-                None,
-                STATUS_FAILED,
-                self.name,
-                setup_time=setup_time,
-                solve_time=time.perf_counter() - start,
-                raw_status=f"{type(error).__name__}: {error}",
-            )
-        solve_time = time.perf_counter() - start
+        with timer.setup:
+            c, G, h, dims, norm_form = socp_data(qp)
+            equality: tuple[Any, ...] = ()
+            if qp.A is not None:
+                A = sp.hstack([sp.csc_matrix(qp.A), sp.csc_matrix((qp.p, 1))], format="csc")
+                equality = (A, qp.b)
+        with timer.solve:
+            try:
+                result = ecos.solve(c, G, h, dims, *equality, verbose=False, **settings)
+            except (ValueError, TypeError, ArithmeticError) as error:
+                return RawAnswer.from_error(error)
         info = result["info"]
         flag = int(info["exitFlag"])
         status = _STATUS.get(flag, STATUS_FAILED)
-        optimal = status == STATUS_OPTIMAL
-        # norm form: the QP's multipliers are the norm problem's times s* = ||F x* + w||
-        scale = float(result["x"][qp.n]) if optimal and norm_form else 1.0
-        return Solution(
-            x=np.asarray(result["x"][: qp.n], dtype=float) if optimal else None,
-            y=scale * np.asarray(result["z"][: qp.m], dtype=float) if optimal else None,
-            y_eq=scale * np.asarray(result["y"], dtype=float) if optimal and qp.p else None,
-            status=status,
-            solver=self.name,
-            iterations=int(info.get("iter", -1)),
-            setup_time=setup_time,
-            solve_time=solve_time,
-            raw_status=f"{flag}: {info.get('infostring', '')}",
+        answer = RawAnswer(
+            status, f"{flag}: {info.get('infostring', '')}", int(info.get("iter", -1))
         )
+        if status == STATUS_OPTIMAL:
+            # norm form: the QP's multipliers are the norm problem's times s* = ||F x* + w||
+            scale = float(result["x"][qp.n]) if norm_form else 1.0
+            answer.x = np.asarray(result["x"][: qp.n], dtype=float)
+            answer.y = scale * np.asarray(result["z"][: qp.m], dtype=float)
+            answer.y_eq = scale * np.asarray(result["y"], dtype=float) if qp.p else None
+        return answer

@@ -35,7 +35,6 @@ misses at the default profile.
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
@@ -43,43 +42,28 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import (
-    STATUS_FAILED,
-    STATUS_INFEASIBLE,
-    STATUS_MAX_ITER,
-    STATUS_OPTIMAL,
-    STATUS_UNBOUNDED,
-    Solution,
-    WarmStart,
-)
-from tmpc.qp.twosided import TwoSidedForm, to_two_sided
-from tmpc.solvers.base import SolverAdapter, register
-from tmpc.solvers.support import (
-    crossed_solution,
-    diagnosed,
-    lower_csc,
-    one_sided_form,
-    pop_form,
-    silenced,
-)
+from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
+from tmpc.qp.twosided import TwoSidedForm
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
+from tmpc.solvers.support import limits_form, lower_csc, pop_form, silenced
 
 #: Relative slack under which a constraint counts as tight at the warm-start point.
 TIGHT_TOLERANCE = 1e-9
 
 
 def _status_map(highspy: Any) -> dict[Any, str]:
+    """HiGHS's model statuses as tmpc statuses."""
     status = highspy.HighsModelStatus
-    return {
-        status.kOptimal: STATUS_OPTIMAL,
-        status.kInfeasible: STATUS_INFEASIBLE,
-        status.kUnbounded: STATUS_UNBOUNDED,
-        status.kUnboundedOrInfeasible: STATUS_UNBOUNDED,
-        status.kIterationLimit: STATUS_MAX_ITER,
-        status.kTimeLimit: STATUS_MAX_ITER,
-    }
+    return status_map(
+        optimal=(status.kOptimal,),
+        infeasible=(status.kInfeasible,),
+        unbounded=(status.kUnbounded, status.kUnboundedOrInfeasible),
+        max_iter=(status.kIterationLimit, status.kTimeLimit),
+    )
 
 
 def _model(highspy: Any, qp: QP, form: TwoSidedForm) -> Any:
+    """A ``HighsModel``: column bounds, ranged rows then equalities, lower-triangle Hessian."""
     n, inf = qp.n, highspy.kHighsInf
     rows = form.C if qp.A is None else np.vstack([form.C, qp.A])
     lower = np.concatenate([form.l, qp.b if qp.p else np.zeros(0)])
@@ -128,6 +112,54 @@ def _hot_start(highspy: Any, qp: QP, form: TwoSidedForm, warm_start: WarmStart) 
     return solution, basis
 
 
+def _run(
+    highspy: Any,
+    qp: QP,
+    form: TwoSidedForm,
+    model: Any,
+    options: dict[str, Any],
+    warm_start: WarmStart | None,
+    timer: Timer,
+) -> Any:
+    """A fresh HiGHS instance run on ``model``, hot-started from ``warm_start`` if given."""
+    with timer.setup:
+        highs = highspy.Highs()
+        highs.setOptionValue("output_flag", False)
+        for key, value in options.items():
+            highs.setOptionValue(key, value)
+        highs.passModel(model)
+        if warm_start is not None:
+            solution, basis = _hot_start(highspy, qp, form, warm_start)
+            highs.setOptionValue("qp_allow_hot_start", True)
+            highs.setSolution(solution)
+            highs.setBasis(basis)
+    with timer.solve:
+        highs.run()
+    return highs
+
+
+def _answer(highs: Any, qp: QP, form: TwoSidedForm, status: str, hot: bool) -> RawAnswer:
+    """The answer of a HiGHS instance that has run, in tmpc's conventions."""
+    iterations = int(highs.getInfo().qp_iteration_count)
+    raw = highs.modelStatusToString(highs.getModelStatus())
+    answer = RawAnswer(status, raw, iterations, hot)
+    if status != STATUS_OPTIMAL:
+        return answer
+    result = highs.getSolution()
+    # HiGHS's duals are <= 0 where an upper limit binds: -ρ and -κ are the signed
+    # multipliers of the two-sided form (bounds first, then general rows, then equalities)
+    row_dual = -np.asarray(result.row_dual, dtype=float)
+    col_dual = -np.asarray(result.col_dual, dtype=float)
+    n_general = form.n_general
+    signed: NDArray[np.float64] = np.concatenate(
+        [col_dual if form.n_bounds else np.zeros(0), row_dual[:n_general]]
+    )
+    answer.x = np.asarray(result.col_value, dtype=float)
+    answer.y = form.row_duals(signed)
+    answer.y_eq = row_dual[n_general:].copy() if qp.p else None
+    return answer
+
+
 @register
 class HighsAdapter(SolverAdapter):
     """HiGHS's QP solver through ``highspy``, silent, on the two-sided form."""
@@ -137,6 +169,12 @@ class HighsAdapter(SolverAdapter):
     install_hint = "pip install highspy"
     uses_primal_start = True
     uses_working_set = True
+    conformance_exceptions: ClassVar[dict[str, str]] = dict.fromkeys(
+        ("QUADCMPC3", "QUADCMPC4"),
+        "HiGHS 1.16's active-set QP solver ends with primal infeasibilities ~1e-4 on this "
+        "singular-Hessian quadruped QP and reports 'Solve error' (with or without presolve, "
+        "with any qp_regularization_value; with 1e-9 it cycles)",
+    )
     default_settings: ClassVar[dict[str, Any]] = {
         "form": "two_sided",
         "qp_regularization_value": 0.0,
@@ -153,96 +191,23 @@ class HighsAdapter(SolverAdapter):
         with silenced():  # the once-per-process banner
             highspy.Highs()
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
-        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
-        return diagnosed(self._solve(qp, warm_start, settings), qp)
-
-    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """A fresh HiGHS instance per run; a hot start that does not end optimal is retried cold."""
         import highspy
 
         layout, options = pop_form(settings, "two_sided")
-        start = time.perf_counter()
-        form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
-        crossed = crossed_solution(self.name, form, time.perf_counter() - start)
-        if crossed is not None:
-            return crossed
-        model = _model(highspy, qp, form)
-        # HiGHS ignores a hot start when the model has no rows (only column
-        # bounds): same iterations and answer for any x (tested on WHLIPBAL0)
-        rows = form.n_general + qp.p
-        hot = warm_start is not None and warm_start.x is not None and rows > 0
-        setup_time = time.perf_counter() - start
-        highs, setup, solve_time = self._run(highspy, qp, form, model, options, warm_start, hot)
-        setup_time += setup
-        status = _status_map(highspy).get(highs.getModelStatus(), STATUS_FAILED)
-        if hot and status != STATUS_OPTIMAL:
+        with timer.setup:
+            form = limits_form(qp, layout)  # crossed limits raise: answered "infeasible"
+            model = _model(highspy, qp, form)
+            # HiGHS ignores a hot start when the model has no rows (only column
+            # bounds): same iterations and answer for any x (tested on WHLIPBAL0)
+            rows = form.n_general + qp.p
+            hot = warm is not None and warm.x is not None and rows > 0
+        statuses = _status_map(highspy)
+        highs = _run(highspy, qp, form, model, options, warm if hot else None, timer)
+        status = statuses.get(highs.getModelStatus(), STATUS_FAILED)
+        if hot and status != STATUS_OPTIMAL:  # a hot start that did not end optimal: go cold
             hot = False
-            highs, setup, cold_time = self._run(highspy, qp, form, model, options, None, False)
-            setup_time += setup
-            solve_time += cold_time
-            status = _status_map(highspy).get(highs.getModelStatus(), STATUS_FAILED)
-        return self._solution(highs, qp, form, status, setup_time, solve_time, hot)
-
-    def _run(
-        self,
-        highspy: Any,
-        qp: QP,
-        form: TwoSidedForm,
-        model: Any,
-        options: dict[str, Any],
-        warm_start: WarmStart | None,
-        hot: bool,
-    ) -> tuple[Any, float, float]:
-        """A fresh HiGHS instance on ``model``: ``(highs, setup seconds, run seconds)``."""
-        start = time.perf_counter()
-        highs = highspy.Highs()
-        highs.setOptionValue("output_flag", False)
-        for key, value in options.items():
-            highs.setOptionValue(key, value)
-        highs.passModel(model)
-        if hot:
-            assert warm_start is not None
-            solution, basis = _hot_start(highspy, qp, form, warm_start)
-            highs.setOptionValue("qp_allow_hot_start", True)
-            highs.setSolution(solution)
-            highs.setBasis(basis)
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        highs.run()
-        return highs, setup_time, time.perf_counter() - start
-
-    def _solution(
-        self,
-        highs: Any,
-        qp: QP,
-        form: TwoSidedForm,
-        status: str,
-        setup_time: float,
-        solve_time: float,
-        hot: bool,
-    ) -> Solution:
-        iterations = int(highs.getInfo().qp_iteration_count)
-        raw = highs.modelStatusToString(highs.getModelStatus())
-        if status != STATUS_OPTIMAL:
-            return Solution(
-                None, None, None, status, self.name, iterations, setup_time, solve_time, hot, raw
-            )
-        result = highs.getSolution()
-        row_dual = -np.asarray(result.row_dual, dtype=float)
-        col_dual = -np.asarray(result.col_dual, dtype=float)
-        n_general = form.n_general
-        signed: NDArray[np.float64] = np.concatenate(
-            [col_dual if form.n_bounds else np.zeros(0), row_dual[:n_general]]
-        )
-        return Solution(
-            x=np.asarray(result.col_value, dtype=float),
-            y=form.row_duals(signed),
-            y_eq=row_dual[n_general:].copy() if qp.p else None,
-            status=status,
-            solver=self.name,
-            iterations=iterations,
-            setup_time=setup_time,
-            solve_time=solve_time,
-            warm_start_used=hot,
-            raw_status=raw,
-        )
+            highs = _run(highspy, qp, form, model, options, None, timer)
+            status = statuses.get(highs.getModelStatus(), STATUS_FAILED)
+        return _answer(highs, qp, form, status, hot)

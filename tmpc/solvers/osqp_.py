@@ -31,29 +31,18 @@ C-level stdout silenced.
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import (
-    STATUS_FAILED,
-    STATUS_INFEASIBLE,
-    STATUS_MAX_ITER,
-    STATUS_OPTIMAL,
-    STATUS_UNBOUNDED,
-    Solution,
-    WarmStart,
-)
-from tmpc.qp.twosided import to_two_sided
-from tmpc.solvers.base import SolverAdapter, register
+from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
+from tmpc.qp.twosided import TwoSidedForm
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
 from tmpc.solvers.support import (
     bounds_as_rows,
-    crossed_solution,
-    diagnosed,
-    one_sided_form,
+    limits_form,
     pop_form,
     signed_multipliers,
     silenced,
@@ -62,16 +51,23 @@ from tmpc.solvers.support import (
 
 #: OSQP's ``status_polish`` when no active row was found (nothing to polish).
 POLISH_NOT_NEEDED = 2
-_STATUS = {
-    "solved": STATUS_OPTIMAL,
-    "solved inaccurate": STATUS_OPTIMAL,
-    "primal infeasible": STATUS_INFEASIBLE,
-    "primal infeasible inaccurate": STATUS_INFEASIBLE,
-    "dual infeasible": STATUS_UNBOUNDED,
-    "dual infeasible inaccurate": STATUS_UNBOUNDED,
-    "maximum iterations reached": STATUS_MAX_ITER,
-    "run time limit reached": STATUS_MAX_ITER,
-}
+_STATUS = status_map(
+    optimal=("solved", "solved inaccurate"),
+    infeasible=("primal infeasible", "primal infeasible inaccurate"),
+    unbounded=("dual infeasible", "dual infeasible inaccurate"),
+    max_iter=("maximum iterations reached", "run time limit reached"),
+)
+
+
+def _warm_start(solver: Any, qp: QP, form: TwoSidedForm, warm_start: WarmStart | None) -> bool:
+    """Hand ``warm_start``'s ``x`` and ``y`` to ``solver``; True when there was either."""
+    if warm_start is None or (warm_start.x is None and warm_start.y is None):
+        return False
+    y_start = None
+    if warm_start.y is not None:  # OSQP's y: signed per constraint, then the equalities
+        y_start = np.concatenate([signed_multipliers(form, warm_start.y), np.zeros(qp.p)])
+    solver.warm_start(x=warm_start.x, y=y_start)
+    return True
 
 
 @register
@@ -95,72 +91,44 @@ class OsqpAdapter(SolverAdapter):
         "refine_eps": 1e-8,
     }
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
-        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
-        return diagnosed(self._solve(qp, warm_start, settings), qp)
-
-    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """OSQP on the rows and equalities; ADMM refined when there was nothing to polish."""
         import osqp
 
         layout, options = pop_form(settings, "two_sided")
         refine_eps = options.pop("refine_eps", None)
-        start = time.perf_counter()
-        form = bounds_as_rows(
-            to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp), qp.n
-        )
-        crossed = crossed_solution(self.name, form, time.perf_counter() - start)
-        if crossed is not None:
-            return crossed
-        rows, lower, upper = form.C, form.l, form.u
-        if qp.A is not None:
-            rows = np.vstack([rows, qp.A])
-            lower = np.concatenate([lower, qp.b])
-            upper = np.concatenate([upper, qp.b])
-        solver = osqp.OSQP()
-        try:
-            with silenced():
-                solver.setup(
-                    upper_csc(qp.P), qp.q, sp.csc_matrix(rows), lower, upper,
-                    verbose=False, **options,
-                )  # fmt: skip
-        except (ValueError, osqp.OSQPException) as error:
-            return self._failed(f"{type(error).__name__}: {error}", time.perf_counter() - start)
-        used = warm_start is not None and (warm_start.x is not None or warm_start.y is not None)
-        if used:
-            assert warm_start is not None
-            y_start = None
-            if warm_start.y is not None:
-                y_start = np.concatenate([signed_multipliers(form, warm_start.y), np.zeros(qp.p)])
-            solver.warm_start(x=warm_start.x, y=y_start)
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        with silenced():
+        with timer.setup:
+            form = limits_form(qp, layout)  # crossed limits raise: answered "infeasible"
+            form = bounds_as_rows(form, qp.n)  # OSQP has no separate bounds
+            rows, lower, upper = form.C, form.l, form.u
+            if qp.A is not None:
+                rows = np.vstack([rows, qp.A])
+                lower = np.concatenate([lower, qp.b])
+                upper = np.concatenate([upper, qp.b])
+            solver = osqp.OSQP()
+            try:
+                with silenced():
+                    solver.setup(
+                        upper_csc(qp.P), qp.q, sp.csc_matrix(rows), lower, upper,
+                        verbose=False, **options,
+                    )  # fmt: skip
+            except (ValueError, osqp.OSQPException) as error:
+                return RawAnswer.from_error(error)
+            used = _warm_start(solver, qp, form, warm)
+        with timer.solve, silenced():
             result = solver.solve(raise_error=False)
             iterations = int(result.info.iter)
             if refine_eps is not None and result.info.status_polish == POLISH_NOT_NEEDED:
                 solver.update_settings(eps_abs=refine_eps, eps_rel=refine_eps)
                 result = solver.solve(raise_error=False)  # continues from the iterate
                 iterations += int(result.info.iter)
-        solve_time = time.perf_counter() - start
         raw = str(result.info.status)
-        status = _STATUS.get(raw, STATUS_FAILED)
-        if status != STATUS_OPTIMAL:
-            return Solution(
-                None, None, None, status, self.name, iterations, setup_time, solve_time, used, raw
-            )
-        y = np.asarray(result.y, dtype=float)
-        return Solution(
-            x=np.array(result.x, dtype=float),
-            y=form.row_duals(y[: form.n_general]),
-            y_eq=y[form.n_general :].copy() if qp.p else None,
-            status=status,
-            solver=self.name,
-            iterations=iterations,
-            setup_time=setup_time,
-            solve_time=solve_time,
-            warm_start_used=used,
-            raw_status=f"{raw}; polish {result.info.status_polish}",
-        )
-
-    def _failed(self, raw: str, setup_time: float) -> Solution:
-        return Solution(None, None, None, STATUS_FAILED, self.name, -1, setup_time, raw_status=raw)
+        answer = RawAnswer(_STATUS.get(raw, STATUS_FAILED), raw, iterations, used)
+        if answer.status == STATUS_OPTIMAL:
+            answer.raw_status = f"{raw}; polish {result.info.status_polish}"
+            # y: signed per constraint of the form (> 0 upper side binds), then the equalities
+            y = np.asarray(result.y, dtype=float)
+            answer.x = np.array(result.x, dtype=float)
+            answer.y = form.row_duals(y[: form.n_general])
+            answer.y_eq = y[form.n_general :].copy() if qp.p else None
+        return answer

@@ -23,41 +23,39 @@ qpsolvers likewise drops ``initvals`` for PIQP.
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import (
-    STATUS_FAILED,
-    STATUS_INFEASIBLE,
-    STATUS_MAX_ITER,
-    STATUS_OPTIMAL,
-    STATUS_UNBOUNDED,
-    Solution,
-    WarmStart,
-)
-from tmpc.qp.twosided import to_two_sided
-from tmpc.solvers.base import SolverAdapter, register
-from tmpc.solvers.support import (
-    crossed_solution,
-    diagnosed,
-    one_sided_form,
-    pop_form,
-    upper_csc,
-    use_sparse,
-)
+from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
+from tmpc.qp.twosided import TwoSidedForm
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
+from tmpc.solvers.support import limits_form, pop_form, upper_csc, use_sparse
 
 
 def _status_map(piqp: Any) -> dict[Any, str]:
-    return {
-        piqp.PIQP_SOLVED: STATUS_OPTIMAL,
-        piqp.PIQP_PRIMAL_INFEASIBLE: STATUS_INFEASIBLE,
-        piqp.PIQP_DUAL_INFEASIBLE: STATUS_UNBOUNDED,
-        piqp.PIQP_MAX_ITER_REACHED: STATUS_MAX_ITER,
-    }
+    """PIQP's statuses as tmpc statuses."""
+    return status_map(
+        optimal=(piqp.PIQP_SOLVED,),
+        infeasible=(piqp.PIQP_PRIMAL_INFEASIBLE,),
+        unbounded=(piqp.PIQP_DUAL_INFEASIBLE,),
+        max_iter=(piqp.PIQP_MAX_ITER_REACHED,),
+    )
+
+
+def _data(qp: QP, form: TwoSidedForm, sparse: bool) -> dict[str, Any]:
+    """Keyword arguments of ``solver.setup``: ``qp`` in ``form`` (equalities, rows, bounds)."""
+    matrix = sp.csc_matrix if sparse else np.asfortranarray
+    data: dict[str, Any] = {"P": upper_csc(qp.P) if sparse else np.asfortranarray(qp.P), "c": qp.q}
+    if qp.A is not None:
+        data.update(A=matrix(qp.A), b=qp.b)
+    if form.n_general:
+        data.update(G=matrix(form.C), h_l=form.l, h_u=form.u)
+    if form.n_bounds:
+        data.update(x_l=form.lb, x_u=form.ub)
+    return data
 
 
 @register
@@ -77,75 +75,42 @@ class PiqpAdapter(SolverAdapter):
         "max_iter": 250,
     }
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
-        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
-        return diagnosed(self._solve(qp, warm_start, settings), qp)
-
-    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """PIQP's dense or sparse solver on the rows in the ``form`` setting."""
         import piqp
 
         layout, options = pop_form(settings, "two_sided")
         sparse = use_sparse(qp, options.pop("backend", "auto"))
-        start = time.perf_counter()
-        form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
-        crossed = crossed_solution(self.name, form, time.perf_counter() - start)
-        if crossed is not None:
-            return crossed
-        solver = piqp.SparseSolver() if sparse else piqp.DenseSolver()
-        solver.settings.verbose = False
-        solver.settings.compute_timings = False
-        for key, value in options.items():
-            setattr(solver.settings, key, value)
-        matrix = sp.csc_matrix if sparse else np.asfortranarray
-        bounds: dict[str, Any] = {}
-        if form.n_bounds:
-            bounds = {"x_l": form.lb, "x_u": form.ub}
-        general: dict[str, Any] = {}
-        if form.n_general:
-            general = {"G": matrix(form.C), "h_l": form.l, "h_u": form.u}
-        equality: dict[str, Any] = {}
-        if qp.A is not None:
-            equality = {"A": matrix(qp.A), "b": qp.b}
-        hessian = upper_csc(qp.P) if sparse else np.asfortranarray(qp.P)
-        try:
-            solver.setup(hessian, qp.q, **equality, **general, **bounds)
-        except (ValueError, RuntimeError) as error:
-            return self._failed(error, time.perf_counter() - start, 0.0)
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        try:
-            raw = solver.solve()
-        except (ValueError, RuntimeError) as error:
-            return self._failed(error, setup_time, time.perf_counter() - start)
-        solve_time = time.perf_counter() - start
+        with timer.setup:
+            form = limits_form(qp, layout)  # crossed limits raise: answered "infeasible"
+            solver = piqp.SparseSolver() if sparse else piqp.DenseSolver()
+            solver.settings.verbose = False
+            solver.settings.compute_timings = False
+            for key, value in options.items():
+                setattr(solver.settings, key, value)
+            data = _data(qp, form, sparse)
+            try:
+                solver.setup(**data)
+            except (ValueError, RuntimeError) as error:
+                return RawAnswer.from_error(error)
+        with timer.solve:
+            try:
+                code = solver.solve()
+            except (ValueError, RuntimeError) as error:
+                return RawAnswer.from_error(error)
         result = solver.result
-        status = _status_map(piqp).get(raw, STATUS_FAILED)
-        iterations = int(result.info.iter)
-        if status != STATUS_OPTIMAL:
-            return Solution(
-                None, None, None, status, self.name, iterations, setup_time, solve_time,
-                raw_status=str(raw),
-            )  # fmt: skip
-        parts = []
-        if form.n_bounds:
-            parts.append(np.asarray(result.z_bu) - np.asarray(result.z_bl))
-        if form.n_general:
-            parts.append(np.asarray(result.z_u) - np.asarray(result.z_l))
-        signed = np.concatenate(parts) if parts else np.zeros(0)
-        return Solution(
-            x=np.array(result.x, dtype=float),
-            y=form.row_duals(signed),
-            y_eq=np.array(result.y, dtype=float) if qp.p else None,
-            status=status,
-            solver=self.name,
-            iterations=iterations,
-            setup_time=setup_time,
-            solve_time=solve_time,
-            raw_status=str(raw),
-        )
-
-    def _failed(self, error: Exception, setup_time: float, solve_time: float) -> Solution:
-        return Solution(
-            None, None, None, STATUS_FAILED, self.name, -1, setup_time, solve_time,
-            raw_status=f"{type(error).__name__}: {error}",
-        )  # fmt: skip
+        status = _status_map(piqp).get(code, STATUS_FAILED)
+        answer = RawAnswer(status, str(code), int(result.info.iter))
+        if status == STATUS_OPTIMAL:
+            # z_u - z_l (rows) and z_bu - z_bl (bounds) are the signed multipliers of the
+            # two-sided form, > 0 where the upper side binds; bounds come first
+            parts = []
+            if form.n_bounds:
+                parts.append(np.asarray(result.z_bu) - np.asarray(result.z_bl))
+            if form.n_general:
+                parts.append(np.asarray(result.z_u) - np.asarray(result.z_l))
+            signed = np.concatenate(parts) if parts else np.zeros(0)
+            answer.x = np.array(result.x, dtype=float)
+            answer.y = form.row_duals(signed)
+            answer.y_eq = np.array(result.y, dtype=float) if qp.p else None
+        return answer

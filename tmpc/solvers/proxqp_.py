@@ -33,30 +33,19 @@ warm-started solve that does not end optimal is retried cold. ``uses_primal_star
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import (
-    STATUS_FAILED,
-    STATUS_INFEASIBLE,
-    STATUS_MAX_ITER,
-    STATUS_OPTIMAL,
-    STATUS_UNBOUNDED,
-    Solution,
-    WarmStart,
-)
-from tmpc.qp.twosided import TwoSidedForm, to_two_sided
-from tmpc.solvers.base import SolverAdapter, register
+from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
+from tmpc.qp.twosided import TwoSidedForm
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
 from tmpc.solvers.support import (
     bounds_as_rows,
-    crossed_solution,
     csc,
-    diagnosed,
-    one_sided_form,
+    limits_form,
     pop_form,
     signed_multipliers,
     use_sparse,
@@ -64,12 +53,13 @@ from tmpc.solvers.support import (
 
 
 def _status_map(proxqp: Any) -> dict[Any, str]:
-    return {
-        proxqp.PROXQP_SOLVED: STATUS_OPTIMAL,
-        proxqp.PROXQP_PRIMAL_INFEASIBLE: STATUS_INFEASIBLE,
-        proxqp.PROXQP_DUAL_INFEASIBLE: STATUS_UNBOUNDED,
-        proxqp.PROXQP_MAX_ITER_REACHED: STATUS_MAX_ITER,
-    }
+    """ProxQP's statuses as tmpc statuses."""
+    return status_map(
+        optimal=(proxqp.PROXQP_SOLVED,),
+        infeasible=(proxqp.PROXQP_PRIMAL_INFEASIBLE,),
+        unbounded=(proxqp.PROXQP_DUAL_INFEASIBLE,),
+        max_iter=(proxqp.PROXQP_MAX_ITER_REACHED,),
+    )
 
 
 def _dual_start(form: TwoSidedForm, warm_start: WarmStart | None) -> NDArray[np.float64] | None:
@@ -98,6 +88,7 @@ def _build(proxqp: Any, qp: QP, form: TwoSidedForm, sparse: bool, options: dict[
 
 
 def _configure(solver: Any, options: dict[str, Any]) -> None:
+    """Silence ``solver`` and apply the backend ``options``."""
     solver.settings.verbose = False
     for key, value in options.items():
         setattr(solver.settings, key, value)
@@ -126,65 +117,42 @@ class ProxqpAdapter(SolverAdapter):
         "max_iter": 1000,
     }
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
-        """Solve ``qp``; a failure is diagnosed (infeasible / unbounded) by two LPs."""
-        return diagnosed(self._solve(qp, warm_start, settings), qp)
-
-    def _solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """ProxQP dense (with boxes) or sparse; a warm start that fails is retried cold."""
         from proxsuite import proxqp
 
         layout, options = pop_form(settings, "two_sided")
         sparse = use_sparse(qp, options.pop("backend", "auto"))
-        start = time.perf_counter()
-        form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
-        crossed = crossed_solution(self.name, form, time.perf_counter() - start)
-        if crossed is not None:
-            return crossed
-        if sparse or (warm_start is not None and warm_start.y is not None):
-            form = bounds_as_rows(form, qp.n)  # the sparse backend has no boxes
-        try:
-            solver = _build(proxqp, qp, form, sparse, options)
-        except (ValueError, RuntimeError, TypeError) as error:
-            return self._failed(error, time.perf_counter() - start)
-        x_start = None if warm_start is None else warm_start.x
-        z_start = _dual_start(form, warm_start)
-        used = x_start is not None or z_start is not None
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        if used:
-            solver.solve(x_start, None, z_start)
-            if _status_map(proxqp).get(solver.results.info.status) != STATUS_OPTIMAL:
-                used = False
-                solver.settings.initial_guess = proxqp.EQUALITY_CONSTRAINED_INITIAL_GUESS
+        with timer.setup:
+            form = limits_form(qp, layout)  # crossed limits raise: answered "infeasible"
+            if sparse or (warm is not None and warm.y is not None):
+                form = bounds_as_rows(form, qp.n)  # the sparse backend has no boxes
+            try:
+                solver = _build(proxqp, qp, form, sparse, options)
+            except (ValueError, RuntimeError, TypeError) as error:
+                return RawAnswer.from_error(error)
+            x_start = None if warm is None else warm.x
+            z_start = _dual_start(form, warm)
+            used = x_start is not None or z_start is not None
+        statuses = _status_map(proxqp)
+        with timer.solve:
+            if used:
+                solver.solve(x_start, None, z_start)
+                if statuses.get(solver.results.info.status) != STATUS_OPTIMAL:  # retry cold
+                    used = False
+                    solver.settings.initial_guess = proxqp.EQUALITY_CONSTRAINED_INITIAL_GUESS
+                    solver.solve()
+            else:
                 solver.solve()
-        else:
-            solver.solve()
-        solve_time = time.perf_counter() - start
         result = solver.results
-        status = _status_map(proxqp).get(result.info.status, STATUS_FAILED)
-        iterations = int(result.info.iter)
-        raw = str(result.info.status)
-        if status != STATUS_OPTIMAL:
-            return Solution(
-                None, None, None, status, self.name, iterations, setup_time, solve_time, used, raw
-            )
-        z = np.asarray(result.z, dtype=float)
-        signed = np.concatenate([z[form.n_general :], z[: form.n_general]])
-        return Solution(
-            x=np.array(result.x, dtype=float),
-            y=form.row_duals(signed),
-            y_eq=np.array(result.y, dtype=float) if qp.p else None,
-            status=status,
-            solver=self.name,
-            iterations=iterations,
-            setup_time=setup_time,
-            solve_time=solve_time,
-            warm_start_used=used,
-            raw_status=raw,
-        )
-
-    def _failed(self, error: Exception, setup_time: float) -> Solution:
-        return Solution(
-            None, None, None, STATUS_FAILED, self.name, -1, setup_time, 0.0,
-            raw_status=f"{type(error).__name__}: {error}",
-        )  # fmt: skip
+        status = statuses.get(result.info.status, STATUS_FAILED)
+        answer = RawAnswer(status, str(result.info.status), int(result.info.iter), used)
+        if status == STATUS_OPTIMAL:
+            # z: the n_in general multipliers, then the box ones, signed (> 0 upper side
+            # binds); the two-sided form wants the bounds first
+            z = np.asarray(result.z, dtype=float)
+            signed = np.concatenate([z[form.n_general :], z[: form.n_general]])
+            answer.x = np.array(result.x, dtype=float)
+            answer.y = form.row_duals(signed)
+            answer.y_eq = np.array(result.y, dtype=float) if qp.p else None
+        return answer

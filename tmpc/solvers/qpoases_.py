@@ -33,7 +33,6 @@ tests report unboundedness (``unregularised_fallback``).
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
@@ -49,7 +48,7 @@ from tmpc.qp.solution import (
     Solution,
     WarmStart,
 )
-from tmpc.solvers.base import SolverAdapter, register
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register
 from tmpc.solvers.qpoases_binding import (
     EXTENSION,
     INSTALL_HINT,
@@ -73,17 +72,19 @@ REGULARISED_CHECK = PROFILES["low"]
 FALLBACK_PRESET = "default"
 
 
-def _solution(result: Any, data: QpoasesData, iterations: int, warm: bool) -> Solution:
-    status = status_of(result)
-    x = y = y_eq = None
-    if status == STATUS_OPTIMAL:
-        x = np.asarray(result.x)
-        y, y_eq = tmpc_duals(data, result.y)
-    raw = f"{result.return_value}: {result.message}"
-    return Solution(x, y, y_eq, status, "qpoases", iterations, 0.0, 0.0, warm, raw)
+def _answer(result: Any, data: QpoasesData, iterations: int, warm: bool) -> RawAnswer:
+    """One ``init``/``hotstart`` result in tmpc's conventions (duals: :func:`tmpc_duals`)."""
+    answer = RawAnswer(
+        status_of(result), f"{result.return_value}: {result.message}", iterations, warm
+    )
+    if answer.status == STATUS_OPTIMAL:
+        answer.x = np.asarray(result.x)
+        answer.y, answer.y_eq = tmpc_duals(data, result.y)
+    return answer
 
 
 def _init_arguments(data: QpoasesData, warm_start: WarmStart | None) -> dict[str, Any]:
+    """``init``'s guessed statuses and primal / dual start from ``warm_start``."""
     arguments: dict[str, Any] = {}
     if warm_start is None:
         return arguments
@@ -98,59 +99,57 @@ def _init_arguments(data: QpoasesData, warm_start: WarmStart | None) -> dict[str
     return arguments
 
 
-def _regularised_failure(qp: QP, result: Any, solution: Solution) -> bool:
+def _regularised_failure(qp: QP, result: Any, answer: RawAnswer) -> bool:
     """True when a regularised solve's answer is no optimum of ``qp`` at all."""
-    if not result.regularised or solution.x is None:
+    if not result.regularised or answer.x is None:
         return False
-    certificate = certify(qp, solution.x, solution.y, REGULARISED_CHECK, y_eq=solution.y_eq)
+    certificate = certify(qp, answer.x, answer.y, REGULARISED_CHECK, y_eq=answer.y_eq)
     return not certificate.optimal
 
 
 def solve_init(
-    qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]
-) -> tuple[Solution, Any, QpoasesData | None]:
-    """``init`` of a fresh qpOASES solver: ``(solution, solver, data)``.
+    qp: QP, warm_start: WarmStart | None, settings: dict[str, Any], timer: Timer
+) -> tuple[RawAnswer, Any, QpoasesData | None]:
+    """``init`` of a fresh qpOASES solver: ``(answer, solver, data)``.
 
-    ``solution.iterations`` and ``solve_time`` cover every ``init`` it took (a
-    rejected warm start, the unregularised fallback); ``setup_time`` is the
+    ``answer.iterations`` and ``timer.solve`` cover every ``init`` it took (a
+    rejected warm start, the unregularised fallback); ``timer.setup`` the
     conversion of ``qp``.
     """
-    start = time.perf_counter()
     if qp.n == 0:
-        empty = Solution(None, None, None, STATUS_FAILED, "qpoases", raw_status="n = 0")
-        return empty, None, None
-    ext = load_extension()
-    data = to_qpoases(qp)
-    use_b = bool(settings.get("use_qproblemb", True))
-    solver = ext.Solver(data.n, data.nC, build_options(settings), use_b)
-    problem = data.problem()
-    problem.update(max_wsr=max_wsr(settings, data.n, data.nC))
-    problem.update(max_cpu_time=settings.get("max_cpu_time"))
-    warm = _init_arguments(data, warm_start)
-    setup_time = time.perf_counter() - start
-    start = time.perf_counter()
-    result = solver.init(**problem, **warm)
-    iterations, notes = result.nwsr, []
-    if "y0" in warm and stale_duals(result):
-        notes.append("the dual start left duals outside the working set, solved without it")
-        del warm["y0"]
+        return RawAnswer(STATUS_FAILED, "n = 0"), None, None
+    with timer.setup:
+        ext = load_extension()
+        data = to_qpoases(qp)
+        use_b = bool(settings.get("use_qproblemb", True))
+        solver = ext.Solver(data.n, data.nC, build_options(settings), use_b)
+        problem = data.problem()
+        problem.update(max_wsr=max_wsr(settings, data.n, data.nC))
+        problem.update(max_cpu_time=settings.get("max_cpu_time"))
+        warm = _init_arguments(data, warm_start)
+    with timer.solve:
         result = solver.init(**problem, **warm)
-        iterations += result.nwsr
-    if warm and status_of(result) in (STATUS_FAILED, STATUS_MAX_ITER):
-        notes.append(f"warm start rejected ({result.message}), solved cold")
-        warm = {}
-        result = solver.init(**problem)
-        iterations += result.nwsr
-    solution = _solution(result, data, iterations, bool(warm))
-    if settings.get("unregularised_fallback", True) and _regularised_failure(qp, result, solution):
-        notes.append(f"regularised answer not optimal, re-solved with preset {FALLBACK_PRESET}")
-        plain = {**settings, "preset": FALLBACK_PRESET, "enableRegularisation": False}
-        solver = ext.Solver(data.n, data.nC, build_options(plain), use_b)
-        result = solver.init(**problem)
-        solution = _solution(result, data, iterations + result.nwsr, False)
-    solution.setup_time, solution.solve_time = setup_time, time.perf_counter() - start
-    solution.raw_status = "; ".join([solution.raw_status, *notes])
-    return solution, solver, data
+        iterations, notes = result.nwsr, []
+        if "y0" in warm and stale_duals(result):
+            notes.append("the dual start left duals outside the working set, solved without it")
+            del warm["y0"]
+            result = solver.init(**problem, **warm)
+            iterations += result.nwsr
+        if warm and status_of(result) in (STATUS_FAILED, STATUS_MAX_ITER):
+            notes.append(f"warm start rejected ({result.message}), solved cold")
+            warm = {}
+            result = solver.init(**problem)
+            iterations += result.nwsr
+        answer = _answer(result, data, iterations, bool(warm))
+        fallback = bool(settings.get("unregularised_fallback", True))
+        if fallback and _regularised_failure(qp, result, answer):
+            notes.append(f"regularised answer not optimal, re-solved with preset {FALLBACK_PRESET}")
+            plain = {**settings, "preset": FALLBACK_PRESET, "enableRegularisation": False}
+            solver = ext.Solver(data.n, data.nC, build_options(plain), use_b)
+            result = solver.init(**problem)
+            answer = _answer(result, data, iterations + result.nwsr, False)
+    answer.raw_status = "; ".join([answer.raw_status, *notes])
+    return answer, solver, data
 
 
 @register
@@ -175,6 +174,9 @@ class QpoasesAdapter(SolverAdapter):
     uses_primal_start = True
     uses_dual_start = True
     uses_working_set = True
+    exact_vertex = True
+    persistent_workspace = True
+    detects_infeasibility = True
     default_settings: ClassVar[dict[str, Any]] = {
         "preset": "mpc",
         "max_wsr": None,
@@ -192,8 +194,9 @@ class QpoasesAdapter(SolverAdapter):
             return False
         return True
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
-        return solve_init(qp, warm_start, settings)[0]
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """A cold or warm ``init`` of a fresh qpOASES solver (:func:`solve_init`)."""
+        return solve_init(qp, warm, settings, timer)[0]
 
     @staticmethod
     def sequence(settings: dict[str, Any] | None = None) -> QpoasesSequence:
@@ -232,17 +235,19 @@ class QpoasesSequence:
 
     def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution:
         """Hot-start from the previous QP when its matrices match, otherwise ``init``."""
+        timer = Timer()
         if self._data is None or not self._same_matrices(qp):
-            solution, self._solver, self._data = solve_init(qp, warm_start, self.settings)
+            answer, self._solver, self._data = solve_init(qp, warm_start, self.settings, timer)
         else:
-            solution = self._hotstart(qp, self._data)
-        if solution.status == STATUS_OPTIMAL:
+            answer = self._hotstart(qp, self._data, timer)
+        if answer.status == STATUS_OPTIMAL:
             self._qp = qp
         else:
             self.reset()
-        return solution
+        return QpoasesAdapter.to_solution(qp, answer, timer)
 
     def _same_matrices(self, qp: QP) -> bool:
+        """True when ``qp`` has the previous QP's sizes, ``P``, ``G``, ``A`` and row pairs."""
         old = self._qp
         if old is None or (qp.n, qp.m, qp.p) != (old.n, old.m, old.p):
             return False
@@ -251,37 +256,32 @@ class QpoasesSequence:
             pairs.append((qp.A, old.A))
         return all(new is was or np.array_equal(new, was) for new, was in pairs)
 
-    def _hotstart(self, qp: QP, data: QpoasesData) -> Solution:
-        start = time.perf_counter()
-        limits = hotstart_limits(data, qp.h, qp.b)
-        g = np.ascontiguousarray(qp.q)
-        budget = max_wsr(self.settings, data.n, data.nC)
-        crossed = sum(
-            int(np.count_nonzero(limits[low] > limits[up]))
-            for low, up in (("lb", "ub"), ("lbA", "ubA"))
-            if limits[low] is not None
-        )
-        setup_time = time.perf_counter() - start
+    def _hotstart(self, qp: QP, data: QpoasesData, timer: Timer) -> RawAnswer:
+        """``hotstart`` with ``qp``'s vectors; an ``init`` afresh when qpOASES loses its way."""
+        with timer.setup:
+            limits = hotstart_limits(data, qp.h, qp.b)
+            g = np.ascontiguousarray(qp.q)
+            budget = max_wsr(self.settings, data.n, data.nC)
+            crossed = sum(
+                int(np.count_nonzero(limits[low] > limits[up]))
+                for low, up in (("lb", "ub"), ("lbA", "ubA"))
+                if limits[low] is not None
+            )
         if crossed:  # qpOASES' hotstart may claim success on crossed limits: never call it
             why = f"hotstart skipped: {crossed} constraint(s) with lower limit > upper limit"
-            return Solution(
-                None, None, None, STATUS_INFEASIBLE, "qpoases", 0, setup_time, 0.0, False, why
+            return RawAnswer(STATUS_INFEASIBLE, why, 0)
+        with timer.solve:
+            result = self._solver.hotstart(
+                g, **limits, max_wsr=budget, max_cpu_time=self.settings.get("max_cpu_time")
             )
-        start = time.perf_counter()
-        result = self._solver.hotstart(
-            g, **limits, max_wsr=budget, max_cpu_time=self.settings.get("max_cpu_time")
-        )
-        solution = _solution(result, data, result.nwsr, True)
-        solution.setup_time, solution.solve_time = setup_time, time.perf_counter() - start
-        solution.raw_status = f"hotstart {solution.raw_status}"
-        if solution.status == STATUS_FAILED or (
+            answer = _answer(result, data, result.nwsr, True)
+        answer.raw_status = f"hotstart {answer.raw_status}"
+        if answer.status == STATUS_FAILED or (
             self.settings.get("unregularised_fallback", True)
-            and _regularised_failure(qp, result, solution)
-        ):  # qpOASES lost its way: solve afresh
-            retry, self._solver, self._data = solve_init(qp, None, self.settings)
-            retry.iterations += solution.iterations
-            retry.setup_time += setup_time
-            retry.solve_time += solution.solve_time
-            retry.raw_status = f"{solution.raw_status}; then init: {retry.raw_status}"
+            and _regularised_failure(qp, result, answer)
+        ):  # qpOASES lost its way: solve afresh (its time and iterations add up)
+            retry, self._solver, self._data = solve_init(qp, None, self.settings, timer)
+            retry.iterations += answer.iterations
+            retry.raw_status = f"{answer.raw_status}; then init: {retry.raw_status}"
             return retry
-        return solution
+        return answer

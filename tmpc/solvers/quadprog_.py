@@ -20,15 +20,18 @@ unbounded QP (singular ``P``) is reported as such.
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
 import numpy as np
 
 from tmpc.qp.program import QP
-from tmpc.qp.solution import STATUS_FAILED, STATUS_INFEASIBLE, STATUS_OPTIMAL, Solution, WarmStart
-from tmpc.solvers.base import SolverAdapter, register
-from tmpc.solvers.support import diagnosed
+from tmpc.qp.solution import STATUS_FAILED, STATUS_INFEASIBLE, STATUS_OPTIMAL, WarmStart
+from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register
+
+_SINGULAR_P = (
+    "quadprog's Goldfarb-Idnani method needs P positive definite; this P is singular "
+    "(it raises 'matrix G is not positive definite')"
+)
 
 
 @register
@@ -38,46 +41,45 @@ class QuadprogAdapter(SolverAdapter):
     name = "quadprog"
     module = "quadprog"
     install_hint = "pip install quadprog (or pip install 'tmpc[extras]')"
+    exact_vertex = True
+    conformance_exceptions: ClassVar[dict[str, str]] = dict.fromkeys(
+        ("QUADCMPC3", "QUADCMPC4", "flat_direction", "lp"), _SINGULAR_P
+    )
     default_settings: ClassVar[dict[str, Any]] = {}
 
-    def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
+    def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
+        """``solve_qp`` on ``C = [Aᵀ, -Gᵀ]``; "constraints are inconsistent" is infeasible."""
         import quadprog
 
-        start = time.perf_counter()
-        parts, rhs = [], []
-        if qp.A is not None:
-            assert qp.b is not None
-            parts.append(qp.A)
-            rhs.append(qp.b)
-        if qp.m:
-            parts.append(-qp.G)
-            rhs.append(-qp.h)
-        C = np.ascontiguousarray(np.vstack(parts).T) if parts else None
-        b = np.concatenate(rhs) if rhs else None
-        P = np.ascontiguousarray(qp.P)
-        a = np.ascontiguousarray(-qp.q)
-        setup_time = time.perf_counter() - start
-        start = time.perf_counter()
-        try:
-            x, _, _, iterations, multipliers, _ = quadprog.solve_qp(P, a, C, b, qp.p, **settings)
-        except ValueError as error:
-            status = STATUS_INFEASIBLE if "inconsistent" in str(error) else STATUS_FAILED
-            failed = Solution(
-                None, None, None, status, self.name, -1, setup_time,
-                time.perf_counter() - start, raw_status=f"ValueError: {error}",
-            )  # fmt: skip
-            return diagnosed(failed, qp)
-        solve_time = time.perf_counter() - start
-        # without constraints quadprog still returns one (zero) multiplier
+        with timer.setup:
+            parts, rhs = [], []
+            if qp.A is not None:
+                assert qp.b is not None
+                parts.append(qp.A)
+                rhs.append(qp.b)
+            if qp.m:
+                parts.append(-qp.G)
+                rhs.append(-qp.h)
+            C = np.ascontiguousarray(np.vstack(parts).T) if parts else None
+            b = np.concatenate(rhs) if rhs else None
+            P = np.ascontiguousarray(qp.P)
+            a = np.ascontiguousarray(-qp.q)
+        with timer.solve:
+            try:
+                x, _, _, iterations, multipliers, _ = quadprog.solve_qp(
+                    P, a, C, b, qp.p, **settings
+                )
+            except ValueError as error:
+                status = STATUS_INFEASIBLE if "inconsistent" in str(error) else STATUS_FAILED
+                return RawAnswer.from_error(error, status)
+        # without constraints quadprog still returns one (zero) multiplier;
+        # C = [Aᵀ, -Gᵀ]: y is λ_in as it is, y_eq = -λ_eq (module docstring)
         multipliers = np.asarray(multipliers, dtype=float)[: qp.p + qp.m]
-        return Solution(
+        return RawAnswer(
+            STATUS_OPTIMAL,
+            "ok",
+            int(iterations[0]),
             x=np.asarray(x, dtype=float),
             y=multipliers[qp.p :].copy(),
             y_eq=-multipliers[: qp.p] if qp.p else None,
-            status=STATUS_OPTIMAL,
-            solver=self.name,
-            iterations=int(iterations[0]),
-            setup_time=setup_time,
-            solve_time=solve_time,
-            raw_status="ok",
         )

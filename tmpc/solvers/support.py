@@ -13,8 +13,9 @@
   tell an infeasible or unbounded QP from a numerical failure (CVXOPT's
   ``coneqp``, quadprog, ECOS and HiGHS on unbounded QPs, ProxQP): two small
   linear programs decide which it is.
-* :func:`crossed_limits` — a constraint whose lower limit exceeds its upper
-  one (an infeasible QP the two-sided backends cannot be given).
+* :func:`crossed_limits` / :func:`limits_form` — a constraint whose lower
+  limit exceeds its upper one (an infeasible QP the two-sided backends cannot
+  be given), found while converting the rows to the ``"form"`` setting.
 * :func:`pop_form` — the tmpc-level setting ``"form"`` (``"two_sided"`` or
   ``"one_sided"``) that adapters of backends with native bounds accept.
 """
@@ -33,7 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from tmpc.errors import ConfigError
+from tmpc.errors import ConfigError, InfeasibleProblemError
 from tmpc.qp.program import QP
 from tmpc.qp.solution import (
     STATUS_FAILED,
@@ -42,17 +43,17 @@ from tmpc.qp.solution import (
     STATUS_UNBOUNDED,
     Solution,
 )
-from tmpc.qp.twosided import TwoSidedForm
+from tmpc.qp.twosided import TwoSidedForm, to_two_sided
 
 __all__ = [
     "BACKENDS",
     "FORMS",
     "bounds_as_rows",
     "crossed_limits",
-    "crossed_solution",
     "csc",
     "diagnose_failure",
     "diagnosed",
+    "limits_form",
     "lower_csc",
     "one_sided_form",
     "pop_form",
@@ -239,12 +240,25 @@ def crossed_limits(form: TwoSidedForm) -> str | None:
     )
 
 
-def crossed_solution(name: str, form: TwoSidedForm, setup_time: float) -> Solution | None:
-    """An ``"infeasible"`` answer when :func:`crossed_limits` finds crossed limits."""
-    message = crossed_limits(form)
-    if message is None:
-        return None
-    return Solution(None, None, None, STATUS_INFEASIBLE, name, 0, setup_time, raw_status=message)
+def limits_form(qp: QP, layout: str) -> TwoSidedForm:
+    """``qp``'s rows in ``layout``: the ``"form"`` setting of :func:`pop_form`.
+
+    ``"two_sided"`` merges the rows (:func:`~tmpc.qp.twosided.to_two_sided`),
+    ``"one_sided"`` keeps them (:func:`one_sided_form`).
+
+    Raises
+    ------
+    InfeasibleProblemError
+        With the message of :func:`crossed_limits` when some limits cross: an
+        infeasibility certificate, which :meth:`SolverAdapter.solve
+        <tmpc.solvers.base.SolverAdapter.solve>` answers as ``"infeasible"``
+        without calling the backend.
+    """
+    form = to_two_sided(qp) if layout == "two_sided" else one_sided_form(qp)
+    crossed = crossed_limits(form)
+    if crossed is not None:
+        raise InfeasibleProblemError(crossed)
+    return form
 
 
 def diagnosed(solution: Solution, qp: QP) -> Solution:

@@ -2,7 +2,7 @@
 
 >>> from pathlib import Path
 >>> from tmpc.outputs.figures import Inputs, draw_all
->>> drawn = draw_all(Inputs(Path("results"), Path("data")), Path("figures"))  # doctest: +SKIP
+>>> drawn = draw_all(Inputs(Path("results"), Path("datasets")), Path("figures"))  # doctest: +SKIP
 >>> drawn.paths, drawn.notes  # doctest: +SKIP
 
 =============================  =================================  ======================
@@ -127,7 +127,7 @@ def draw_all(inputs: Inputs, out: Path) -> DrawnFigures:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI options of ``tmpc figures``."""
     parser.add_argument("--results", type=Path, default=Path("results"), help="CSV folder")
-    parser.add_argument("--data", type=Path, default=Path("data"), help="datasets (cards)")
+    parser.add_argument("--data", type=Path, default=Path("datasets"), help="datasets (cards)")
     parser.add_argument("--out", type=Path, default=Path("figures"), help="figure folder")
 
 

@@ -65,7 +65,7 @@ def _header(ctx: ReportContext) -> list[str]:
     ]
 
 
-def build_report(results: Path, figures: Path, out: Path, data: Path = Path("data")) -> str:
+def build_report(results: Path, figures: Path, out: Path, data: Path = Path("datasets")) -> str:
     """The report's Markdown text (see the module docstring)."""
     from tmpc.outputs.report.about import (
         limitations_section,
@@ -104,7 +104,7 @@ def build_report(results: Path, figures: Path, out: Path, data: Path = Path("dat
     return "\n".join(lines).rstrip() + "\n"
 
 
-def write_report(results: Path, figures: Path, out: Path, data: Path = Path("data")) -> Path:
+def write_report(results: Path, figures: Path, out: Path, data: Path = Path("datasets")) -> Path:
     """Build the report and write it to ``out`` (folders created); returns ``out``."""
     text = build_report(results, figures, out, data)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -145,7 +145,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI options of ``tmpc report``."""
     parser.add_argument("--results", type=Path, default=Path("results"), help="CSV folder")
     parser.add_argument("--figures", type=Path, default=Path("figures"), help="figure folder")
-    parser.add_argument("--data", type=Path, default=Path("data"), help="datasets (cards)")
+    parser.add_argument("--data", type=Path, default=Path("datasets"), help="datasets (cards)")
     parser.add_argument("--out", type=Path, default=Path("paper/report.md"), help="report path")
     parser.add_argument("--readme", type=Path, help="also refresh this README's headline table")
 

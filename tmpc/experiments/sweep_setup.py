@@ -1,0 +1,150 @@
+"""The sweep's settings and what one (robot, solver) block measures on.
+
+:class:`SweepSettings` holds every setting of ``tmpc bench sweep``; its
+:meth:`~SweepSettings.key` is what a stored block depends on. :func:`block_context`
+selects the block's instances — the first ``n_instances`` of the dataset's test
+split, with their certified optima — and builds the controllers every method
+runs: the trained TransformerMPC, the oracle (true active sets), the analytic
+path warmed with the training split's most frequent active sets, and, where the
+backend has a persistent workspace, its hot variants.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tmpc.config import to_dict
+from tmpc.errors import ConfigError, DataNotFoundError
+from tmpc.experiments.bench_settings import RobotBenchSettings
+from tmpc.solvers import SOLVERS
+
+__all__ = ["PROTOCOL", "BlockContext", "SweepSettings", "block_context", "frequent_sets"]
+
+#: Version of the timing protocol; stored blocks of another version are re-measured.
+#: 2: a pipeline row's breakdown is the median repeat's; ``full_hot`` starts from the
+#: previous instance's workspace on every repeat. 3: the ``kkt_hot`` method.
+PROTOCOL = 3
+
+#: Fields a stored block does not depend on (which blocks, where they go, what is printed).
+_NOT_IN_KEY = ("robots", "solvers", "out", "quiet")
+
+
+@dataclass(frozen=True)
+class SweepSettings(RobotBenchSettings):
+    """Settings of ``tmpc bench sweep``.
+
+    Attributes
+    ----------
+    solvers:
+        Backend names.
+    n_instances:
+        Test-split instances per robot (the paper: 500).
+    repeats:
+        Timed repetitions per (instance, method); the median is kept.
+    warmup:
+        Untimed instances solved with every method first.
+    data_dir:
+        Folder holding one dataset folder per robot (``<data_dir>/<robot>``).
+    split_seed:
+        Seed of the dataset's train/test split (must match training).
+    max_repair_rounds:
+        Repair rounds of the pipeline before the full solve.
+    extra:
+        Free-form values that only enter the blocks' key (a change re-measures them).
+    quiet:
+        No progress bars and no per-block summary.
+    """
+
+    solvers: tuple[str, ...] = SOLVERS
+    n_instances: int = 500
+    repeats: int = 3
+    warmup: int = 10
+    data_dir: Path = Path("datasets")
+    split_seed: int = 0
+    max_repair_rounds: int = 2
+    extra: dict[str, Any] = field(default_factory=dict)
+    quiet: bool = False
+
+    def __post_init__(self) -> None:
+        if self.n_instances <= 0 or self.repeats <= 0 or self.warmup < 0:
+            raise ConfigError("n_instances and repeats must be > 0 and warmup >= 0")
+
+    def key(self) -> str:
+        """Hash of everything a stored (robot, solver) block depends on."""
+        relevant = {k: v for k, v in to_dict(self).items() if k not in _NOT_IN_KEY}
+        relevant["protocol"] = PROTOCOL
+        return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass
+class BlockContext:
+    """What one (robot, solver) block needs, built once."""
+
+    robot: Any
+    thetas: np.ndarray
+    z_star: np.ndarray
+    objective: np.ndarray
+    instances: np.ndarray
+    pipeline: Any
+    oracle: Any
+    analytic: Any
+    fingerprint: str
+    sequence: Any = None
+    analytic_hot: Any = None
+
+
+def block_context(config: SweepSettings, robot_name: str, solver: str) -> BlockContext:
+    """The test instances of one robot and the controllers every method runs on them."""
+    from tmpc.control.loop import PipelineConfig, TransformerMPC
+    from tmpc.datasets.store import load_dataset
+    from tmpc.learn.predictor import OraclePredictor
+
+    dataset = load_dataset(config.data_dir / robot_name)
+    test = dataset.split(config.split_seed).test[: config.n_instances]
+    if test.size == 0:
+        raise DataNotFoundError(f"the test split of {dataset.path} is empty")
+    model_path = config.model_dir / robot_name
+    pipeline = TransformerMPC.load(
+        model_path, solver=solver, max_repair_rounds=config.max_repair_rounds
+    )
+    qp = pipeline.qp
+    oracle_predictor = OraclePredictor(dataset.theta[test], dataset.active[test], dataset.z[test])
+    base = PipelineConfig(solver=solver, max_repair_rounds=config.max_repair_rounds)
+    oracle = TransformerMPC(qp, oracle_predictor, config=base)
+    analytic = TransformerMPC(
+        qp, pipeline.predictor, config=PipelineConfig(**{**base.__dict__, "analytic": True})
+    )
+    frequent = frequent_sets(dataset.active[dataset.split(config.split_seed).train])
+    analytic.warm_analytic(frequent)
+    sequence = getattr(pipeline.adapter, "sequence", None)
+    analytic_hot = None
+    if sequence is not None:
+        hot_config = PipelineConfig(**{**base.__dict__, "analytic": True, "hot_fallback": True})
+        analytic_hot = TransformerMPC(qp, pipeline.predictor, config=hot_config)
+        analytic_hot.warm_analytic(frequent)
+    return BlockContext(
+        pipeline.robot,
+        dataset.theta[test],
+        dataset.z[test],
+        dataset.objective[test],
+        dataset.index[test],
+        pipeline,
+        oracle,
+        analytic,
+        dataset.fingerprint,
+        sequence(pipeline.settings) if sequence is not None else None,
+        analytic_hot,
+    )
+
+
+def frequent_sets(active: np.ndarray, count: int = 256) -> list[np.ndarray]:
+    """The ``count`` most frequent active sets of the training split (the analytic path's
+    solution maps are precomputed for them, as MLOPT does with its strategies)."""
+    sets, counts = np.unique(active, axis=0, return_counts=True)
+    return list(sets[np.argsort(-counts, kind="stable")[:count]])
