@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from functools import cache
+from typing import Any
 
 import numpy as np
 import pytest
@@ -10,9 +11,14 @@ from numpy.typing import ArrayLike, NDArray
 
 import tmpc.robots
 from tmpc.control.loop import PipelineConfig, TransformerMPC
+from tmpc.control.polishing import Polisher
+from tmpc.control.reduced import ReducedPath, expand
+from tmpc.control.types import Answer, Attempt, Prediction, Timing
 from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.learn.predictor import KeepAllPredictor, OraclePredictor, Predictor
-from tmpc.solvers import SOLVERS, solve
+from tmpc.qp.certificate import PROFILES, Tolerances, certify
+from tmpc.qp.program import QP
+from tmpc.solvers import SOLVERS, Solution, get_adapter, solve
 
 ROBOTS = ("upkie", "crazyflie", "atlas")
 #: Relative agreement with DAQP's exact full solution required of every answer.
@@ -270,3 +276,124 @@ def test_hot_fallback_needs_a_persistent_workspace() -> None:
     predictor = KeepAllPredictor(robot.qp.n_params, robot.qp.m)
     with pytest.raises(ConfigError, match="persistent workspace"):
         TransformerMPC(robot.qp, predictor, config=PipelineConfig(solver="piqp", hot_fallback=True))
+
+
+# -- the loop's stages on a QP with a known optimum ---------------------------------------------
+
+
+def line_qp() -> QP:
+    """min ½z² - 2z s.t. z <= 1 (row 0), -z <= 5 (row 1): z* = 1, y* = (1, 0)."""
+    return QP(np.eye(1), np.array([-2.0]), np.array([[1.0], [-1.0]]), np.array([1.0, 5.0]))
+
+
+def reduced_path(solver: str = "daqp", **config: Any) -> ReducedPath:
+    settings = PipelineConfig(solver=solver, **config)
+    adapter = get_adapter(solver)
+    tolerances = PROFILES[settings.tolerances]
+    polisher = Polisher(settings.polish, adapter.exact_vertex, tolerances, None)
+    return ReducedPath(adapter, settings, dict(adapter.default_settings), tolerances, polisher)
+
+
+def test_verify_certifies_on_every_row_or_names_the_removed_rows_to_add_back() -> None:
+    path, qp = reduced_path(), line_qp()
+    covering, missing = np.array([True, False]), np.array([False, True])  # z = 2 breaks row 0
+    good, bad = (
+        path.verify(qp, Attempt("reduced", kept, solution=path.solve_rows(qp, kept, kept, None)))
+        for kept in (covering, missing)
+    )
+    assert good.answer is not None and good.violated is None and good.answer.certificate.optimal
+    np.testing.assert_allclose(good.answer.x, [1.0], atol=1e-9)
+    assert good.answer.y.shape == (2,) and good.answer.y[1] == 0  # zero on the removed row
+    assert bad.answer is None and bad.violated is not None
+    assert bad.violated.tolist() == [True, False]
+
+
+def test_verify_gives_up_repair_when_a_kept_row_is_violated_or_there_is_no_answer() -> None:
+    path, qp = reduced_path(), line_qp()
+    kept = np.array([True, False])
+    wrong = Solution(np.array([3.0]), np.array([0.0]), None, "optimal", "stub")  # breaks row 0
+    attempt = path.verify(qp, Attempt("reduced", kept, solution=wrong))
+    assert attempt.answer is None and attempt.violated is None
+    failed = Solution(None, None, None, "max_iter", "stub")
+    attempt = path.verify(qp, Attempt("reduced", kept, solution=failed))
+    assert attempt.answer is None and attempt.violated is None
+
+
+def test_repair_adds_back_the_violated_rows_and_keeps_the_bookkeeping() -> None:
+    path, qp = reduced_path(max_repair_rounds=3), line_qp()
+    prediction = Prediction(np.array([0.0, 1.0]), np.array([False, True]), None)
+    first = path.solve(qp, prediction, timing := Timing())
+    assert first.path == "reduced" and first.answer is None and first.rounds == 0
+    assert timing.solve > 0 and timing.verify > 0
+    repaired = path.repair(qp, first, timing)
+    assert repaired.path == "repaired" and repaired.rounds == 1 and repaired.kept.all()
+    assert repaired.answer is not None and repaired.answer.certificate.optimal
+    assert repaired.reduced_solve_time == first.reduced_solve_time  # t_RMPC: the first solve
+    assert repaired.iterations >= first.iterations
+    assert not prediction.predicted[0]  # the prediction is not modified
+    no_rounds = reduced_path(max_repair_rounds=0).repair(qp, first, Timing())
+    assert no_rounds is first
+
+
+class RecordingAdapter:
+    """Records the warm start each reduced solve receives (and answers nothing)."""
+
+    def __init__(self, uses_primal_start: bool, uses_working_set: bool) -> None:
+        self.uses_primal_start, self.uses_working_set = uses_primal_start, uses_working_set
+        self.warm: list[Any] = []
+
+    def solve(self, qp: QP, warm_start: Any, settings: dict[str, Any]) -> Solution:
+        self.warm.append(warm_start)
+        return Solution(None, None, None, "max_iter", "stub")
+
+
+@pytest.mark.parametrize("primal", [False, True])
+@pytest.mark.parametrize("working_set", [False, True])
+def test_starts_go_only_to_backends_that_use_them(primal: bool, working_set: bool) -> None:
+    qp = QP(np.eye(1), np.array([-2.0]), np.array([[1.0], [-1.0], [2.0]]), np.ones(3))
+    kept, likely, warm_x = np.array([True, False, True]), np.array([False, True, True]), np.ones(1)
+    for allowed in (False, True):
+        adapter = RecordingAdapter(primal, working_set)
+        config = PipelineConfig(use_warm_start=allowed, use_working_set=allowed)
+        polisher = Polisher(False, True, PROFILES["default"], None)
+        ReducedPath(adapter, config, {}, PROFILES["default"], polisher).solve_rows(
+            qp, kept, likely, warm_x
+        )
+        (warm,) = adapter.warm
+        if not allowed or not (primal or working_set):
+            assert warm is None
+            continue
+        assert (warm.x is warm_x) == primal
+        # the working set is given in the reduced QP's row order
+        assert (None if warm.active is None else warm.active.tolist()) == (
+            [False, True] if working_set else None
+        )
+
+
+def test_polisher_makes_inexact_answers_exact_and_leaves_exact_ones_alone() -> None:
+    qp = line_qp()
+    loose = Tolerances(primal=1e-6, dual=1e-3, gap=1e-3, relative=0.0, active=1e-6, strong=1e-6)
+    x, y = np.array([1 - 1e-4]), np.array([1.0, 2e-6])
+    inexact = Answer(x, y, None, certify(qp, x, y, loose))
+    timing = Timing()
+    exact = Polisher(True, False, loose, None).polished(qp, inexact, timing)
+    assert exact is not inexact and timing.polish > 0
+    np.testing.assert_allclose(exact.x, [1.0], atol=1e-12)
+    assert Polisher(True, True, loose, None).polished(qp, inexact, Timing()) is inexact
+    assert Polisher(False, False, loose, None).polished(qp, inexact, Timing()) is inexact
+    assert Polisher(False, False, loose, None).rescued(qp, x, y, Timing()) is None
+    rescued = Polisher(True, False, loose, None).rescued(qp, x, y, Timing())
+    assert rescued is not None and rescued.certificate.optimal
+
+
+def test_attempt_settled_keeps_the_bookkeeping_and_expand_zero_fills() -> None:
+    kept = np.array([True, False, True])
+    attempt = Attempt("repaired", kept, rounds=2, iterations=7, reduced_solve_time=0.5)
+    violated = np.array([False, True, False])
+    settled = attempt.settled(None, violated)
+    assert settled.path == "repaired" and settled.kept is kept
+    assert (settled.rounds, settled.iterations, settled.reduced_solve_time) == (2, 7, 0.5)
+    assert settled.answer is None and settled.violated is violated
+    assert attempt.violated is None  # a new record, the old one unchanged
+    np.testing.assert_array_equal(expand(np.array([1.0, 2.0]), kept, 3), [1.0, 0.0, 2.0])
+    np.testing.assert_array_equal(expand(None, kept, 3), np.zeros(3))

@@ -80,12 +80,12 @@ def test_stage_settings_are_built_from_the_config_sections(tmp_path: Path) -> No
     assert sweep.command == ("bench", "sweep") and isinstance(sweep.settings, SweepSettings)
     assert (sweep.settings.n_instances, sweep.settings.repeats, sweep.settings.warmup) == (10, 1, 1)
     assert sweep.settings.robots == ("upkie", "crazyflie", "atlas")
-    assert sweep.settings.data_dir == tmp_path / "data" and sweep.settings.quiet
+    assert sweep.settings.data_dir == tmp_path / "datasets" and sweep.settings.quiet
     data = {i.name: i.settings for i in plan["data"]}
     assert sorted(data) == ["data-atlas", "data-crazyflie", "data-upkie"]
     upkie = data["data-upkie"]
     assert (upkie.robot, upkie.n, upkie.chunk_size) == ("upkie", 400, 200)
-    assert upkie.out == tmp_path / "data" / "upkie"
+    assert upkie.out == tmp_path / "datasets" / "upkie"
     assert upkie.card_copy == tmp_path / "results" / "datasets"
     (solvers,) = plan["solvers"]
     assert solvers.settings.problems == ("LIPMWALK0", "WHLIPBAL0", "WHLIPBAL1")

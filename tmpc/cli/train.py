@@ -42,11 +42,14 @@ class TrainSettings:
         One of :data:`~tmpc.learn.training.settings.MODELS`, a comma-separated
         list, or ``all`` (Π^c, Π^w, the five baselines and the naive predictors).
     data:
-        Dataset folder (default ``data/<robot>``).
+        Dataset folder (default ``datasets/<robot>``).
     out:
         Models folder, one sub-folder per model (default ``models/<robot>``).
     results:
-        Folder of ``accuracy.csv`` and ``accuracy.run.json``.
+        Folder of ``accuracy.csv`` and ``accuracy.run.json`` (default: the models
+        folder ``out``, so that training your own model never rewrites the
+        repository's committed ``results/``; the reproduction passes
+        ``results/`` explicitly).
     seed:
         Training seed (same data, config and seed: same weights).
     epochs:
@@ -66,7 +69,7 @@ class TrainSettings:
     model: str = "transformer"
     data: Path | None = None
     out: Path | None = None
-    results: Path = Path("results")
+    results: Path | None = None
     seed: int = 0
     epochs: int | None = None
     config: Path | None = None
@@ -192,7 +195,7 @@ def train_robot(
     if dataset.robot != robot:
         raise ConfigError(
             f"{data} holds a dataset of robot {dataset.robot!r}, not {robot!r}; pass "
-            f"--data data/{robot} or --robot {dataset.robot}"
+            f"--data datasets/{robot} or --robot {dataset.robot}"
         )
     training = TrainingData.build(dataset, split_seed=config.split_seed)
     metas = []
@@ -217,13 +220,17 @@ def train_robot(
 
 def run(settings: TrainSettings) -> int:
     """Entry point of ``tmpc train``."""
+    from tmpc.learn.training.fitting import resolve_device
+
+    resolve_device(settings.device)  # a bad --device fails before the data is loaded
     config = load_config(settings.config, settings.epochs, settings.robot)
+    out = settings.out or Path("models") / settings.robot
     train_robot(
         settings.robot,
         _models(settings.model),
         settings.data or Path("datasets") / settings.robot,
-        settings.out or Path("models") / settings.robot,
-        settings.results,
+        out,
+        settings.results if settings.results is not None else out,
         config,
         seed=settings.seed,
         device=settings.device,

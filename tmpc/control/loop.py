@@ -1,67 +1,86 @@
 r"""The TransformerMPC execution loop: predict → reduce → solve → verify → repair → full.
 
-For one parameter θ of a :class:`~tmpc.qp.parametric.ParametricQP`:
+For one parameter θ of a :class:`~tmpc.qp.parametric.ParametricQP`,
+:meth:`TransformerMPC.solve` calls one named step after the other:
 
-1. **Predict** (:class:`~tmpc.learn.predictor.Predictor`): a probability
-   :math:`p_i` that row *i* is active, and a warm start :math:`\hat z`.
+1. **Predict** (``_predict``, a :class:`~tmpc.learn.predictor.Predictor`): a
+   probability :math:`p_i` that row *i* is active, and a warm start :math:`\hat z`.
 2. **Reduce**: keep the rows with :math:`p_i \ge` the predictor's threshold
    (chosen on validation data for coverage). The reduced QP keeps them as
    *inequalities*: it is a relaxation of the full QP, and by the paper's
    Lemma 1 it has the same optimum whenever the kept rows cover the optimal
    active set.
-3. **Solve** the reduced QP with the chosen backend, passing :math:`\hat z`
-   to backends that consume a primal start and the rows with
-   :math:`p_i \ge 0.5` as the initial working set to DAQP and qpOASES.
-4. **Verify** against *every* original row. The check is a certificate, not a
-   heuristic: with the reduced duals extended by zeros on the removed rows,
-   :func:`~tmpc.qp.certificate.certify` checks primal feasibility, stationarity, dual
-   sign, complementarity and the duality gap of the **original** QP. A
-   relaxation's optimum that is feasible for the original problem is its
-   optimum, so the certificate holds exactly when the reduction was harmless.
-5. **Repair**: rows the reduced solution violates are added back and the
-   reduced QP re-solved, warm-started, for a bounded number of rounds.
-6. **Full**: otherwise the full QP is solved. Every returned answer carries a
-   certificate of the original QP; if even the full solve cannot be
-   certified, :class:`~tmpc.errors.SolverFailedError` is raised — an
+3. **Solve** the reduced QP with the chosen backend
+   (:meth:`~tmpc.control.reduced.ReducedPath.solve`), passing :math:`\hat z` to
+   the backends that consume a primal start (``adapter.uses_primal_start``) and
+   the rows with :math:`p_i \ge 0.5` as the initial working set to those that
+   use one (``adapter.uses_working_set``: DAQP, qpOASES and HiGHS).
+4. **Verify** against *every* original row (:meth:`~tmpc.control.reduced.ReducedPath.verify`).
+   The check is a certificate, not a heuristic: with the reduced duals extended
+   by zeros on the removed rows, :func:`~tmpc.qp.certificate.certify` checks
+   primal feasibility, stationarity, dual sign, complementarity and the duality
+   gap of the **original** QP. A relaxation's optimum that is feasible for the
+   original problem is its optimum, so the certificate holds exactly when the
+   reduction was harmless.
+5. **Repair** (:meth:`~tmpc.control.reduced.ReducedPath.repair`): when the only
+   rows the reduced solution violates are removed ones, they are added back and
+   the reduced QP re-solved, started from the previous answer, for at most
+   ``max_repair_rounds`` rounds.
+6. **Full** (``_solve_full``): otherwise the full QP is solved. Every returned
+   answer carries a certificate of the original QP; if even the full solve
+   cannot be certified, :class:`~tmpc.errors.SolverFailedError` is raised — an
    uncertified answer is never returned.
 
-Answers of interior-point and ADMM backends are ε-optimal; they are polished
-into the exact solution on their active set (a KKT solve) when that certifies
-too (``PipelineConfig.polish``), so that every backend returns the same z*.
+Answers of backends that are not exact active-set methods (``adapter.exact_vertex``
+false: interior-point, ADMM and proximal methods, HiGHS) are ε-optimal; they are
+polished into the exact solution on their active set (a KKT solve) when that
+certifies too (``PipelineConfig.polish``), so that every backend returns the
+same z*. A reduced answer that fails certification in a way repair cannot fix,
+and a full answer that narrowly fails, are polished on their loosely detected
+active set instead (:mod:`tmpc.control.polishing`).
 
-The analytic variant (paper Section III-D) replaces step 3 by the KKT solve of
-the predicted active rows as equalities (:mod:`tmpc.qp.analytic`), accepted only
-when the certificate of step 4 holds (all rows feasible, multipliers
-non-negative); otherwise it continues with steps 3, 5 and 6. For an active set
-whose solution map is cached, answer, ``q(θ)``, ``h(θ)`` and the certificate's
-residuals come from one compiled call (:meth:`tmpc.qp.analytic.AnalyticSolver.certified`),
-without building the QP first; the same residuals as :func:`~tmpc.qp.certificate.certify`.
+The analytic variant (paper Section III-D, ``_analytic_path``) replaces step 3
+by the KKT solve of the rows with :math:`p_i \ge 0.5` as equalities
+(:mod:`tmpc.qp.analytic`), accepted only when the certificate of step 4 holds
+(all rows feasible, multipliers non-negative); otherwise it continues with
+steps 3, 5 and 6. For an active set whose solution map is cached, answer,
+``q(θ)``, ``h(θ)`` and the certificate's residuals come from one compiled call
+(:meth:`tmpc.qp.analytic.AnalyticSolver.certified`), without building the QP
+first; the same residuals as :func:`~tmpc.qp.certificate.certify`.
+
+With ``hot_fallback`` (backends with ``adapter.persistent_workspace``: DAQP,
+qpOASES), steps 2–5 are replaced by the full QP in the backend's persistent
+workspace (``_solve_hot``), started from the rows with :math:`p_i \ge 0.5`; its
+answer is polished unless the workspace's answers are exact
+(``adapter.exact_hot``: DAQP), and one that does not certify goes to step 6.
 """
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, cast
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from tmpc.control.polishing import Polisher
+from tmpc.control.reduced import ReducedPath, primal_start
 from tmpc.control.types import (
-    ACTIVE_SET_SOLVERS,
-    LOOSE_ACTIVE,
     PATHS,
-    WORKING_SET_THRESHOLD,
     Answer,
+    Attempt,
+    BoolArray,
     PipelineConfig,
+    Prediction,
     Result,
     Timing,
 )
 from tmpc.errors import ConfigError, SolverFailedError
 from tmpc.learn.predictor import Predictor
-from tmpc.qp.certificate import PROFILES, Certificate, Tolerances, certify
+from tmpc.qp.certificate import PROFILES, Tolerances, certify
 from tmpc.qp.parametric import ParametricQP
-from tmpc.qp.polish import CholeskyKKT, polish_working_set
+from tmpc.qp.polish import CholeskyKKT
 from tmpc.qp.program import QP
 from tmpc.qp.solution import Solution, WarmStart
 from tmpc.solvers import get_adapter
@@ -69,12 +88,17 @@ from tmpc.solvers import solve as solve_qp
 
 __all__ = ["PATHS", "PipelineConfig", "Result", "Timing", "TransformerMPC"]
 
-FloatArray = NDArray[np.float64]
-BoolArray = NDArray[np.bool_]
+
+class _Workspace(Protocol):
+    """A backend's persistent workspace (``adapter.sequence(settings)``): QPs sharing P, G, A."""
+
+    def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution: ...
 
 
-#: Backends whose persistent-workspace answers are exact vertices (no polishing needed).
-EXACT_HOT = frozenset({"daqp"})
+class _PersistentAdapter(Protocol):
+    """An adapter with ``persistent_workspace`` true."""
+
+    def sequence(self, settings: dict[str, Any] | None = None) -> _Workspace: ...
 
 
 class TransformerMPC:
@@ -118,16 +142,19 @@ class TransformerMPC:
         self.adapter = get_adapter(config.solver)
         self.tolerances: Tolerances = PROFILES[config.tolerances]
         self._settings = {**self.adapter.default_settings, **config.settings}
-        self._kkt = CholeskyKKT.maybe(qp.P) if config.polish else None
-        self._hot = None
+        kkt = CholeskyKKT.maybe(qp.P) if config.polish else None
+        self._polisher = Polisher(config.polish, self.adapter.exact_vertex, self.tolerances, kkt)
+        self._reduced = ReducedPath(
+            self.adapter, config, self._settings, self.tolerances, self._polisher
+        )
+        self._hot: _Workspace | None = None
         if config.hot_fallback:
-            sequence = getattr(self.adapter, "sequence", None)
-            if sequence is None:
+            if not self.adapter.persistent_workspace:
                 raise ConfigError(
                     f"hot_fallback needs a backend with a persistent workspace (daqp, qpoases); "
                     f"{config.solver} has none: use hot_fallback=False"
                 )
-            self._hot = sequence(self._settings)
+            self._hot = cast(_PersistentAdapter, self.adapter).sequence(self._settings)
         self._analytic = None
         if config.analytic:
             from tmpc.qp.analytic import AnalyticSolver
@@ -155,283 +182,6 @@ class TransformerMPC:
         """Backend settings in use (the adapter's defaults updated by the config)."""
         return self._settings
 
-    # -- the loop ---------------------------------------------------------------------------
-
-    def solve(self, theta: ArrayLike) -> Result:
-        """The certified optimum of the original QP at θ (see the module docstring)."""
-        timing = Timing()
-        start = time.perf_counter()
-        probabilities, warm_x = self.predictor.predict(theta)
-        predicted = probabilities >= self.predictor.threshold
-        timing.inference = time.perf_counter() - start
-
-        qp = None
-        if self._analytic is not None:
-            result, qp = self._try_cached_analytic(theta, probabilities, predicted, timing)
-            if result is not None:
-                return result
-        if qp is None:
-            start = time.perf_counter()
-            qp = self.qp.instantiate(theta)
-            timing.build = time.perf_counter() - start
-            if self._analytic is not None:
-                result = self._try_analytic(theta, qp, probabilities, predicted, timing)
-                if result is not None:
-                    return result
-        if self._hot is not None:
-            return self._solve_hot(qp, probabilities, predicted, warm_x, timing)
-        return self._solve_reduced(qp, probabilities, predicted, warm_x, timing)
-
-    def _solve_hot(
-        self,
-        qp: QP,
-        probabilities: FloatArray,
-        predicted: BoolArray,
-        warm_x: FloatArray | None,
-        timing: Timing,
-    ) -> Result:
-        """The full QP through the persistent workspace (``hot_fallback``), certified."""
-        assert self._hot is not None
-        start = time.perf_counter()
-        solution = self._hot.solve(qp, WarmStart(active=probabilities >= WORKING_SET_THRESHOLD))
-        answer = None
-        if solution.optimal and solution.x is not None and solution.y is not None:
-            certificate = certify(qp, solution.x, solution.y, self.tolerances, y_eq=solution.y_eq)
-            if certificate.optimal:
-                answer = (solution.x, solution.y, solution.y_eq, certificate)
-        timing.full = time.perf_counter() - start
-        if answer is not None and self.config.polish and self.config.solver not in EXACT_HOT:
-            # qpOASES' hot start can end at its regularised Hessian's optimum (|Δz| ~ 1e-4
-            # on Atlas, yet certified): polish to the exact KKT point, kept if it certifies.
-            answer = self._polish(qp, *answer, timing)
-        if answer is None:  # the cold full solve decides (and raises if it cannot certify)
-            hot_time = timing.full
-            result = self._solve_full(qp, predicted, warm_x, 0, 0, timing, 0.0)
-            timing.full += hot_time
-            return result
-        x, y, y_eq, certificate = answer
-        return Result(
-            x=x,
-            y=y,
-            y_eq=y_eq,
-            path="full",
-            kept=np.ones(qp.m, dtype=bool),
-            predicted=predicted,
-            rounds=0,
-            iterations=max(solution.iterations, 0),
-            timing=timing,
-            certificate=certificate,
-            reduced_solve_time=0.0,
-        )
-
-    def solve_full(self, theta: ArrayLike) -> Solution:
-        """The plain full solve with the configured backend (certified), for comparison."""
-        return solve_qp(
-            self.qp.instantiate(theta),
-            self.config.solver,
-            settings=self.config.settings,
-            tolerances=self.tolerances,
-        )
-
-    def _solve_reduced(
-        self,
-        qp: QP,
-        probabilities: FloatArray,
-        predicted: BoolArray,
-        warm_x: FloatArray | None,
-        timing: Timing,
-    ) -> Result:
-        start = time.perf_counter()
-        kept = predicted.copy()
-        likely = probabilities >= WORKING_SET_THRESHOLD
-        solution = self._solve_rows(qp, kept, likely, warm_x)
-        timing.solve += time.perf_counter() - start
-        reduced_time = solution.total_time
-        iterations = max(solution.iterations, 0)
-
-        start = time.perf_counter()
-        answer, violated = self._verify(qp, kept, solution)
-        timing.verify += time.perf_counter() - start
-        rounds = 0
-        start = time.perf_counter()
-        while answer is None and violated is not None and rounds < self.config.max_repair_rounds:
-            rounds += 1
-            assert solution.x is not None
-            kept |= violated
-            guess = violated | (certificate_active(qp, solution.x, self.tolerances) & kept)
-            solution = self._solve_rows(qp, kept, guess, solution.x)
-            iterations += max(solution.iterations, 0)
-            answer, violated = self._verify(qp, kept, solution)
-        timing.repair = time.perf_counter() - start
-        if (
-            answer is None
-            and violated is None
-            and solution.x is not None
-            and solution.y is not None
-        ):
-            answer = self._rescued(qp, solution.x, _expand(solution.y, kept, qp.m), timing)
-        elif answer is not None:
-            answer = self._polished(qp, *answer, timing)
-        if answer is None:
-            return self._solve_full(qp, predicted, warm_x, rounds, iterations, timing, reduced_time)
-        x, y, y_eq, certificate = answer
-        return Result(
-            x=x,
-            y=y,
-            y_eq=y_eq,
-            path="reduced" if rounds == 0 else "repaired",
-            kept=kept,
-            predicted=predicted,
-            rounds=rounds,
-            iterations=iterations,
-            timing=timing,
-            certificate=certificate,
-            reduced_solve_time=reduced_time,
-        )
-
-    def _solve_rows(
-        self, qp: QP, kept: BoolArray, likely: BoolArray, warm_x: FloatArray | None
-    ) -> Solution:
-        reduced = qp.select_rows(kept)
-        warm = None
-        adapter = self.adapter
-        use_x = self.config.use_warm_start and adapter.uses_primal_start and warm_x is not None
-        use_set = self.config.use_working_set and adapter.uses_working_set
-        if use_x or use_set:
-            warm = WarmStart(
-                x=warm_x if use_x else None,
-                active=likely[kept] if use_set else None,
-            )
-        return adapter.solve(reduced, warm, self._settings)
-
-    def _verify(
-        self, qp: QP, kept: BoolArray, solution: Solution
-    ) -> tuple[Answer | None, BoolArray | None]:
-        """``(answer, None)`` when certified for the original QP, else ``(None, violated rows)``.
-
-        ``violated`` is ``None`` when repair cannot help: no answer, or a
-        feasible answer that does not certify (an inexact backend: the caller
-        may still polish it).
-        """
-        if solution.status != "optimal" or solution.x is None or solution.y is None:
-            return None, None
-        y = _expand(solution.y, kept, qp.m)
-        try:
-            certificate = certify(qp, solution.x, y, self.tolerances, y_eq=solution.y_eq)
-        except ValueError:  # NaN in a backend's answer
-            return None, None
-        if certificate.optimal:
-            return (solution.x, y, solution.y_eq, certificate), None
-        violated = certificate.slack < -certificate.bounds["primal"]
-        if violated.any() and not (violated & kept).any():
-            return None, violated
-        return None, None
-
-    def _solve_full(
-        self,
-        qp: QP,
-        predicted: BoolArray,
-        warm_x: FloatArray | None,
-        rounds: int,
-        iterations: int,
-        timing: Timing,
-        reduced_time: float,
-    ) -> Result:
-        start = time.perf_counter()
-        warm = None
-        if self.config.use_warm_start and self.adapter.uses_primal_start and warm_x is not None:
-            warm = WarmStart(x=warm_x)
-        solution = solve_qp(
-            qp,
-            self.config.solver,
-            warm,
-            self.config.settings,
-            tolerances=self.tolerances,
-            check=False,
-        )
-        if not solution.optimal and warm is not None:  # a bad warm start must not cost the answer
-            solution = solve_qp(
-                qp,
-                self.config.solver,
-                None,
-                self.config.settings,
-                tolerances=self.tolerances,
-                check=False,
-            )
-        timing.full = time.perf_counter() - start
-        answer = self._full_answer(qp, solution, timing)
-        if answer is None:
-            raise SolverFailedError(
-                f"{self.config.solver} could not certify the full QP either (status "
-                f"{solution.status!r}, {solution.raw_status!r}); no answer is returned. Try "
-                "another solver or a looser tolerance profile."
-            )
-        x, y, y_eq, certificate = answer
-        return Result(
-            x=x,
-            y=y,
-            y_eq=y_eq,
-            path="full",
-            kept=np.ones(qp.m, dtype=bool),
-            predicted=predicted,
-            rounds=rounds,
-            iterations=iterations + max(solution.iterations, 0),
-            timing=timing,
-            certificate=certificate,
-            reduced_solve_time=reduced_time,
-        )
-
-    def _full_answer(self, qp: QP, solution: Solution, timing: Timing) -> Answer | None:
-        """The full solve's answer, polished; an uncertified one only if polishing certifies it."""
-        if solution.x is None or solution.y is None:
-            return None
-        if solution.optimal and solution.certificate is not None:
-            return self._polished(
-                qp, solution.x, solution.y, solution.y_eq, solution.certificate, timing
-            )
-        return self._rescued(qp, solution.x, solution.y, timing)
-
-    def _rescued(self, qp: QP, x: FloatArray, y: FloatArray, timing: Timing) -> Answer | None:
-        """A narrowly uncertified answer polished on its (loosely detected) active set."""
-        if not self.config.polish:
-            return None
-        start = time.perf_counter()
-        slack = qp.h - qp.G @ x
-        working = (slack <= LOOSE_ACTIVE * (1.0 + np.abs(qp.h))) | (y > self.tolerances.strong)
-        polished = polish_working_set(qp, working, self.tolerances, kkt=self._kkt)
-        timing.polish += time.perf_counter() - start
-        return polished
-
-    def _polished(
-        self,
-        qp: QP,
-        x: FloatArray,
-        y: FloatArray,
-        y_eq: FloatArray | None,
-        certificate: Certificate,
-        timing: Timing,
-    ) -> Answer:
-        """The exact KKT point on the answer's active set, when polishing applies and certifies."""
-        if not self.config.polish or self.config.solver in ACTIVE_SET_SOLVERS:
-            return x, y, y_eq, certificate
-        return self._polish(qp, x, y, y_eq, certificate, timing)
-
-    def _polish(
-        self,
-        qp: QP,
-        x: FloatArray,
-        y: FloatArray,
-        y_eq: FloatArray | None,
-        certificate: Certificate,
-        timing: Timing,
-    ) -> Answer:
-        """The exact KKT point on the answer's active set if it certifies, else the answer."""
-        start = time.perf_counter()
-        working = certificate.active | (y > self.tolerances.strong)
-        polished = polish_working_set(qp, working, self.tolerances, kkt=self._kkt)
-        timing.polish += time.perf_counter() - start
-        return polished if polished is not None else (x, y, y_eq, certificate)
-
     @property
     def hot_workspace(self) -> Any:
         """The backend's persistent workspace of ``hot_fallback`` (``None`` without it)."""
@@ -444,41 +194,171 @@ class TransformerMPC:
             raise ConfigError("warm_analytic needs a pipeline built with analytic=True")
         return self._analytic.warm(active_sets)
 
+    def solve_full(self, theta: ArrayLike) -> Solution:
+        """The plain full solve with the configured backend (certified), for comparison."""
+        return solve_qp(
+            self.qp.instantiate(theta),
+            self.config.solver,
+            settings=self.config.settings,
+            tolerances=self.tolerances,
+        )
+
+    # -- the loop ---------------------------------------------------------------------------
+
+    def solve(self, theta: ArrayLike) -> Result:
+        """The certified optimum of the original QP at θ (see the module docstring)."""
+        timing = Timing()
+        prediction = self._predict(theta, timing)  # 1. predict
+        analytic = self._analytic_path(theta, prediction, timing)  # III-D (analytic=True)
+        if isinstance(analytic, Attempt):
+            return _result(analytic, prediction, timing)
+        qp = analytic if analytic is not None else self._build(theta, timing)
+        if self._hot is not None:  # hot_fallback: the full QP in the persistent workspace
+            attempt = self._solve_hot(qp, prediction, timing)
+        else:
+            attempt = self._reduced.solve(qp, prediction, timing)  # 2.-4. reduce, solve, verify
+            attempt = self._reduced.repair(qp, attempt, timing)  # 5. repair
+            attempt = self._reduced.finish(qp, attempt, timing)  # polish, or rescue
+        if attempt.answer is None:
+            attempt = self._solve_full(qp, prediction, attempt, timing)  # 6. full, or raise
+        return _result(attempt, prediction, timing)
+
+    def _predict(self, theta: ArrayLike, timing: Timing) -> Prediction:
+        """Step 1: Π^c's row probabilities (thresholded: the kept rows) and Π^w's warm start."""
+        start = time.perf_counter()
+        probabilities, warm_x = self.predictor.predict(theta)
+        predicted = probabilities >= self.predictor.threshold
+        timing.inference = time.perf_counter() - start
+        return Prediction(probabilities, predicted, warm_x)
+
+    def _build(self, theta: ArrayLike, timing: Timing) -> QP:
+        """The original QP at θ."""
+        start = time.perf_counter()
+        qp = self.qp.instantiate(theta)
+        timing.build = time.perf_counter() - start
+        return qp
+
+    def _solve_hot(self, qp: QP, prediction: Prediction, timing: Timing) -> Attempt:
+        """The full QP through the persistent workspace (``hot_fallback``), certified.
+
+        Without a certified answer the attempt has none, and the cold full solve decides.
+        """
+        assert self._hot is not None
+        start = time.perf_counter()
+        solution = self._hot.solve(qp, WarmStart(active=prediction.likely))
+        answer = None
+        if solution.optimal and solution.x is not None and solution.y is not None:
+            certificate = certify(qp, solution.x, solution.y, self.tolerances, y_eq=solution.y_eq)
+            if certificate.optimal:
+                answer = Answer(solution.x, solution.y, solution.y_eq, certificate)
+        timing.full = time.perf_counter() - start
+        if answer is not None and not self.adapter.exact_hot:
+            # qpOASES' hot start can end at its regularised Hessian's optimum (|Δz| ~ 1e-4
+            # on Atlas, yet certified): polish to the exact KKT point, kept if it certifies.
+            answer = self._polisher.polish(qp, answer, timing)
+        everything = np.ones(qp.m, dtype=bool)
+        if answer is None:  # the hot iterations are not counted: the cold solve starts over
+            return Attempt("full", everything)
+        return Attempt("full", everything, iterations=max(solution.iterations, 0), answer=answer)
+
+    def _solve_full(
+        self, qp: QP, prediction: Prediction, attempt: Attempt, timing: Timing
+    ) -> Attempt:
+        """Step 6: the full QP, certified, after ``attempt`` found no answer; else an error."""
+        start = time.perf_counter()
+        x = primal_start(self.config, self.adapter, prediction.warm_x)
+        warm = WarmStart(x=x) if x is not None else None
+        solution = self._full_solution(qp, warm)
+        if not solution.optimal and warm is not None:  # a bad warm start must not cost the answer
+            solution = self._full_solution(qp, None)
+        # += : after a failed hot solve, its time stays counted with the cold one's.
+        timing.full += time.perf_counter() - start
+        answer = self._full_answer(qp, solution, timing)
+        if answer is None:
+            raise SolverFailedError(
+                f"{self.config.solver} could not certify the full QP either (status "
+                f"{solution.status!r}, {solution.raw_status!r}); no answer is returned. Try "
+                "another solver or a looser tolerance profile."
+            )
+        return Attempt(
+            "full",
+            np.ones(qp.m, dtype=bool),
+            rounds=attempt.rounds,
+            iterations=attempt.iterations + max(solution.iterations, 0),
+            reduced_solve_time=attempt.reduced_solve_time,
+            answer=answer,
+        )
+
+    def _full_solution(self, qp: QP, warm: WarmStart | None) -> Solution:
+        """The backend's full-QP answer, certified but not checked (``solution.certificate``)."""
+        return solve_qp(
+            qp,
+            self.config.solver,
+            warm,
+            self.config.settings,
+            tolerances=self.tolerances,
+            check=False,
+        )
+
+    def _full_answer(self, qp: QP, solution: Solution, timing: Timing) -> Answer | None:
+        """The full solve's answer, polished; an uncertified one only if polishing certifies it."""
+        if solution.x is None or solution.y is None:
+            return None
+        if solution.optimal and solution.certificate is not None:
+            answer = Answer(solution.x, solution.y, solution.y_eq, solution.certificate)
+            return self._polisher.polished(qp, answer, timing)
+        return self._polisher.rescued(qp, solution.x, solution.y, timing)
+
+    # -- the analytic path (paper Section III-D) --------------------------------------------
+
+    def _analytic_path(
+        self, theta: ArrayLike, prediction: Prediction, timing: Timing
+    ) -> Attempt | QP | None:
+        """The KKT solve of the likely rows as equalities, accepted only when it certifies.
+
+        Returns the accepted :class:`Attempt`; else the QP at θ (built on the
+        way) for the other paths; ``None`` with ``analytic=False``.
+        """
+        if self._analytic is None:
+            return None
+        cached = self._try_cached_analytic(theta, prediction, timing)
+        if cached is not None:
+            return cached
+        qp = self._build(theta, timing)
+        accepted = self._try_analytic(theta, qp, prediction, timing)
+        return accepted if accepted is not None else qp
+
     def _try_cached_analytic(
-        self, theta: ArrayLike, probabilities: FloatArray, predicted: BoolArray, timing: Timing
-    ) -> tuple[Result | None, QP | None]:
+        self, theta: ArrayLike, prediction: Prediction, timing: Timing
+    ) -> Attempt | QP | None:
         """The analytic path for a cached set in one compiled call (build and check included).
 
-        Returns ``(result, None)`` when certified, ``(None, qp)`` when the set
-        was wrong (``qp``, the QP at θ, is reused by the reduced solve), and
-        ``(None, None)`` when the fused call does not apply.
+        Returns the :class:`Attempt` when certified, the QP at θ when the set
+        was wrong (reused by the other paths), and ``None`` when the fused call
+        does not apply.
         """
         assert self._analytic is not None
         start = time.perf_counter()
-        active = probabilities >= WORKING_SET_THRESHOLD
+        active = prediction.likely
         theta = np.asarray(theta, dtype=float)  # the kernel rejects NaN/inf entries itself
         if theta.shape != (self.qp.n_params,):
-            return None, None  # instantiate explains the shape error
+            return None  # instantiate explains the shape error
         fused = self._analytic.certified(theta, active, self.tolerances)
         timing.solve = time.perf_counter() - start
         if fused is None:
-            return None, None
+            return None
         x, y, q, h, certificate = fused
         if not certificate.optimal:
-            return None, QP.trusted(self.qp.P, q, self.qp.G, h, None, None, self.qp.rows)
-        return _analytic_result(x, y, None, certificate, active, predicted, timing), None
+            return QP.trusted(self.qp.P, q, self.qp.G, h, None, None, self.qp.rows)
+        return _analytic_attempt(Answer(x, y, None, certificate), active, timing)
 
     def _try_analytic(
-        self,
-        theta: ArrayLike,
-        qp: QP,
-        probabilities: FloatArray,
-        predicted: BoolArray,
-        timing: Timing,
-    ) -> Result | None:
+        self, theta: ArrayLike, qp: QP, prediction: Prediction, timing: Timing
+    ) -> Attempt | None:
+        """The analytic path on the built QP: the KKT solve, then :func:`certify`."""
         assert self._analytic is not None
         start = time.perf_counter()
-        active = probabilities >= WORKING_SET_THRESHOLD
+        active = prediction.likely
         candidate = self._analytic.solve(theta, active, qp)
         timing.solve = time.perf_counter() - start
         if candidate is None:
@@ -489,41 +369,28 @@ class TransformerMPC:
         timing.verify = time.perf_counter() - start
         if not certificate.optimal:
             return None
-        return _analytic_result(x, y, y_eq, certificate, active, predicted, timing)
+        return _analytic_attempt(Answer(x, y, y_eq, certificate), active, timing)
 
 
-def _analytic_result(
-    x: FloatArray,
-    y: FloatArray,
-    y_eq: FloatArray | None,
-    certificate: Certificate,
-    active: BoolArray,
-    predicted: BoolArray,
-    timing: Timing,
-) -> Result:
-    """The :class:`Result` of an accepted analytic answer (no solver iterations)."""
+def _analytic_attempt(answer: Answer, active: BoolArray, timing: Timing) -> Attempt:
+    """An accepted analytic answer: no solver iterations, its solve time is t_RMPC."""
+    return Attempt("analytic", active, reduced_solve_time=timing.solve, answer=answer)
+
+
+def _result(attempt: Attempt, prediction: Prediction, timing: Timing) -> Result:
+    """The :class:`Result` of an attempt with a certified answer (the one place one is built)."""
+    answer = attempt.answer
+    assert answer is not None
     return Result(
-        x=x,
-        y=y,
-        y_eq=y_eq,
-        path="analytic",
-        kept=active,
-        predicted=predicted,
-        rounds=0,
-        iterations=0,
+        x=answer.x,
+        y=answer.y,
+        y_eq=answer.y_eq,
+        path=attempt.path,
+        kept=attempt.kept,
+        predicted=prediction.predicted,
+        rounds=attempt.rounds,
+        iterations=attempt.iterations,
         timing=timing,
-        certificate=certificate,
-        reduced_solve_time=timing.solve,
+        certificate=answer.certificate,
+        reduced_solve_time=attempt.reduced_solve_time,
     )
-
-
-def certificate_active(qp: QP, x: FloatArray, tolerances: Tolerances) -> BoolArray:
-    """Rows of ``qp`` that hold with equality (within tolerance) at ``x``."""
-    return qp.h - qp.G @ x <= tolerances.active
-
-
-def _expand(values: FloatArray | None, kept: BoolArray, m: int) -> FloatArray:
-    full = np.zeros(m)
-    if values is not None:
-        full[kept] = values
-    return full

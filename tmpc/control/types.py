@@ -1,4 +1,14 @@
-"""Settings and results of the execution loop (:class:`tmpc.control.loop.TransformerMPC`)."""
+"""Settings, records and results of the execution loop (:class:`tmpc.control.loop.TransformerMPC`).
+
+* :class:`PipelineConfig` — the settings;
+* :class:`Prediction`, :class:`Answer`, :class:`Attempt` — what the loop's stages hand each
+  other (the predictor's output, a certified answer, where a path stands);
+* :class:`Timing`, :class:`Result` — what :meth:`~tmpc.control.loop.TransformerMPC.solve` returns.
+
+The three records are never modified once built: a stage returns a new one. They are
+not ``frozen`` only because a frozen dataclass costs up to ~0.8 µs more to build (8
+fields), several times per call of a loop whose analytic path takes ~20 µs in all.
+"""
 
 from __future__ import annotations
 
@@ -10,35 +20,144 @@ from numpy.typing import NDArray
 
 from tmpc.errors import ConfigError
 from tmpc.qp.certificate import PROFILES, Certificate
+from tmpc.qp.solution import Solution
 
 __all__ = [
-    "ACTIVE_SET_SOLVERS",
     "LOOSE_ACTIVE",
     "PATHS",
     "WORKING_SET_THRESHOLD",
     "Answer",
+    "Attempt",
+    "BoolArray",
+    "FloatArray",
     "PipelineConfig",
+    "Prediction",
     "Result",
     "Timing",
 ]
 
+#: A float vector (decision variables, duals, probabilities).
 FloatArray = NDArray[np.float64]
+#: A row mask of the original QP (``(m,)`` booleans) unless said otherwise.
 BoolArray = NDArray[np.bool_]
 
 #: How an answer was obtained: the first reduced solve, after repair rounds,
 #: by the full QP, or by the analytic KKT path.
 PATHS = ("reduced", "repaired", "full", "analytic")
+#: Probability from which a row is *likely* active: the initial working set handed to the
+#: backends that use one, and the set the analytic path solves as equalities. It is not the
+#: predictor's threshold (which decides the kept rows, chosen on validation data for
+#: coverage): kept rows only need to cover the active set, a working set guesses it.
 WORKING_SET_THRESHOLD = 0.5
-#: Backends whose answers are vertices of the active set they report (exact up to
-#: rounding); answers of the others (interior-point, ADMM, and HiGHS, whose QP
-#: solver stops at tolerances that leave |z - z*| ~ 1e-6) are polished.
-ACTIVE_SET_SOLVERS = frozenset({"daqp", "qpoases", "quadprog"})
-#: Slack (relative to 1 + |h_i|) under which a row of an *uncertified* full answer
-#: is taken into the working set when polishing it.
+#: Slack (relative to 1 + |h_i|) under which a row of an *uncertified* answer (a full
+#: one, or a reduced one repair cannot help) is taken into the working set when polishing it.
 LOOSE_ACTIVE = 1e-4
 
-#: (x, y, y_eq, certificate) of a certified answer of the original QP.
-Answer = tuple[FloatArray, FloatArray, "FloatArray | None", Certificate]
+
+@dataclass(slots=True)
+class Prediction:
+    """What the predictor said about one θ (step 1 of the loop).
+
+    Attributes
+    ----------
+    probabilities:
+        ``(m,)`` probability that each row of the original QP is active (Π^c).
+    predicted:
+        ``(m,)`` rows with probability >= the predictor's threshold: the reduced QP's rows.
+    warm_x:
+        ``(n,)`` predicted optimal decision vector (Π^w), or ``None``.
+    """
+
+    probabilities: FloatArray
+    predicted: BoolArray
+    warm_x: FloatArray | None
+
+    @property
+    def likely(self) -> BoolArray:
+        """``(m,)`` rows with probability >= :data:`WORKING_SET_THRESHOLD` (a fresh array)."""
+        return self.probabilities >= WORKING_SET_THRESHOLD
+
+
+@dataclass(slots=True)
+class Answer:
+    """A candidate answer of the *original* QP with its certificate.
+
+    Attributes
+    ----------
+    x:
+        ``(n,)`` decision vector.
+    y:
+        ``(m,)`` inequality duals in the original row order (zero on removed rows).
+    y_eq:
+        ``(p,)`` equality duals, or ``None``.
+    certificate:
+        :func:`~tmpc.qp.certificate.certify` of ``(x, y, y_eq)`` for the original QP; an
+        :class:`Answer` the loop returns always has ``certificate.optimal``.
+    """
+
+    x: FloatArray
+    y: FloatArray
+    y_eq: FloatArray | None
+    certificate: Certificate
+
+    @classmethod
+    def of(
+        cls, point: tuple[FloatArray, FloatArray, FloatArray | None, Certificate] | None
+    ) -> Answer | None:
+        """The record of a ``(z, y, y_eq, certificate)`` from :mod:`tmpc.qp.polish`, or ``None``."""
+        return None if point is None else cls(*point)
+
+
+@dataclass(slots=True)
+class Attempt:
+    """Where one path of the loop stands: its answer, if any, and what the :class:`Result` reports.
+
+    Each stage takes an :class:`Attempt` and returns a new one; the loop turns the
+    last into the :class:`Result` once ``answer`` is set (by the full QP at the latest).
+
+    Attributes
+    ----------
+    path:
+        The :data:`PATHS` entry this attempt would be reported as.
+    kept:
+        ``(m,)`` rows of the QP solved last (all rows for the full QP).
+    rounds:
+        Repair rounds performed so far.
+    iterations:
+        Backend iterations so far, summed over the solves.
+    reduced_solve_time:
+        Adapter seconds of the first reduced solve (the paper's t_RMPC), 0 without one.
+    answer:
+        The answer certified for the original QP, or ``None`` while there is none.
+    solution:
+        The backend's raw answer of the last reduced QP (``kept`` rows, reduced duals), if any.
+    violated:
+        ``(m,)`` original rows the last reduced answer violates, all of them removed ones:
+        what a repair round adds back. ``None`` when repair cannot help (certified, no
+        answer, or an answer that fails in another way).
+    """
+
+    path: str
+    kept: BoolArray
+    rounds: int = 0
+    iterations: int = 0
+    reduced_solve_time: float = 0.0
+    answer: Answer | None = None
+    solution: Solution | None = None
+    violated: BoolArray | None = None
+
+    def settled(self, answer: Answer | None, violated: BoolArray | None = None) -> Attempt:
+        """This attempt with another ``answer`` and ``violated`` (the rest unchanged)."""
+        return Attempt(
+            self.path,
+            self.kept,
+            self.rounds,
+            self.iterations,
+            self.reduced_solve_time,
+            answer,
+            self.solution,
+            violated,
+        )
 
 
 @dataclass(frozen=True)
@@ -55,7 +174,8 @@ class PipelineConfig:
     use_warm_start:
         Pass the predicted z to backends that consume a primal start.
     use_working_set:
-        Pass rows with probability >= 0.5 as initial working set (DAQP, qpOASES).
+        Pass rows with probability >= 0.5 as initial working set to the backends
+        that use one (``adapter.uses_working_set``: DAQP, qpOASES, HiGHS).
     analytic:
         Try the analytic KKT path (paper Section III-D) first.
     hot_fallback:

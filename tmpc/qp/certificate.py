@@ -23,13 +23,24 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tmpc.errors import InvalidProblemError
+from tmpc.errors import ConfigError, InvalidProblemError
 from tmpc.qp.kernels import compiled
+from tmpc.qp.program import real_array
 
 if TYPE_CHECKING:
     from tmpc.qp.program import QP
 
-__all__ = ["PROFILES", "Certificate", "Tolerances", "certificate_from_residuals", "certify"]
+__all__ = [
+    "PROFILES",
+    "Certificate",
+    "Tolerances",
+    "certificate_from_residuals",
+    "certify",
+    "resolve_tolerances",
+]
+
+#: The fields of :class:`Tolerances`.
+_TOLERANCE_FIELDS = ("primal", "dual", "gap", "relative", "active", "strong")
 
 
 @dataclass(frozen=True)
@@ -64,7 +75,7 @@ class Tolerances:
     strong: float = 1e-6
 
     def __post_init__(self) -> None:
-        for name in ("primal", "dual", "gap", "relative", "active", "strong"):
+        for name in _TOLERANCE_FIELDS:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and np.isfinite(value) and value >= 0):
                 raise InvalidProblemError(
@@ -78,6 +89,30 @@ PROFILES: dict[str, Tolerances] = {
     "default": Tolerances(),
     "low": Tolerances(1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4),
 }
+
+
+def resolve_tolerances(tol: Tolerances | str) -> Tolerances:
+    """``tol`` itself, or the :data:`PROFILES` entry it names; :class:`ConfigError` otherwise.
+
+    What :func:`certify` does with its ``tol``; callers that take a profile
+    name (``tmpc.solvers.solve(..., tolerances=)``) can resolve it up front.
+    """
+    if isinstance(tol, Tolerances):  # the common case: the loop and the solvers pass these
+        return tol
+    if isinstance(tol, str):
+        profile = PROFILES.get(tol)
+        if profile is not None:
+            return profile
+        raise ConfigError(
+            f"unknown tolerance profile {tol!r}; use one of {', '.join(map(repr, PROFILES))} "
+            "(tmpc.qp.certificate.PROFILES) or pass a tmpc.qp.certificate.Tolerances"
+        )
+    if all(hasattr(tol, name) for name in _TOLERANCE_FIELDS):  # e.g. from a reloaded module
+        return tol
+    raise ConfigError(
+        f"tolerances must be a profile name ({', '.join(map(repr, PROFILES))}) or a "
+        f"tmpc.qp.certificate.Tolerances, got {type(tol).__name__} {tol!r}"
+    )
 
 
 @dataclass(frozen=True)
@@ -175,11 +210,12 @@ def certify(
         ``(m,)`` duals of the inequality rows (zeros when omitted: then only
         unconstrained optima can certify).
     tol:
-        A :class:`Tolerances` or the name of one of :data:`PROFILES`.
+        A :class:`Tolerances` or the name of one of :data:`PROFILES` (see
+        :func:`resolve_tolerances`).
     y_eq:
         ``(p,)`` duals of the equality rows.
     """
-    tolerances = PROFILES[tol] if isinstance(tol, str) else tol
+    tolerances = resolve_tolerances(tol)
     x = _vector(x, qp.n, "x")
     y = np.zeros(qp.m) if y is None else _vector(y, qp.m, "y")
     duals_eq = _vector(y_eq, qp.p, "y_eq") if qp.A is not None and y_eq is not None else None
@@ -268,7 +304,7 @@ def _norm(v: NDArray[np.float64] | float) -> float:
 
 
 def _vector(value: ArrayLike, size: int, name: str) -> NDArray[np.float64]:
-    array = np.asarray(value, dtype=float)
+    array = real_array(value, name)  # not numeric, or complex: InvalidProblemError
     if array.shape != (size,):
         raise InvalidProblemError(f"{name} has shape {array.shape}, expected ({size},)")
     return array

@@ -12,13 +12,14 @@ A :class:`ParametricQP` is the family of QPs an MPC controller solves: ``P``,
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import InvalidParameterError, InvalidProblemError
-from tmpc.qp.program import QP, as_matrix, check_convex
+from tmpc.qp.program import QP, as_matrix, check_convex, check_variables, real_array
 from tmpc.qp.rows import RowMetadata
 
 __all__ = ["ParametricQP"]
@@ -70,6 +71,7 @@ class ParametricQP:
         n = P.shape[0]
         if P.shape != (n, n):
             raise InvalidProblemError(f"P has shape {P.shape}, expected a square (n, n) matrix")
+        check_variables(n, "ParametricQP")
         check_convex(P)
         q_theta = as_matrix(self.q_theta, "q_theta", (n, None))
         d = q_theta.shape[1]
@@ -123,35 +125,77 @@ class ParametricQP:
 
     def check_theta(self, theta: ArrayLike) -> FloatArray:
         """θ as a float array of shape ``(d,)`` or ``(k, d)``, or a clear error."""
-        try:
-            array = np.asarray(theta, dtype=float)
-        except (TypeError, ValueError) as error:
-            raise InvalidParameterError(f"θ is not numeric: {error}") from error
+        return self._checked_theta(theta)[0]
+
+    def _checked_theta(self, theta: ArrayLike) -> tuple[FloatArray, float]:
+        """:meth:`check_theta`'s array and its largest magnitude ``max |θ|``."""
+        array = real_array(theta, "θ", InvalidParameterError)
         d = self.n_params
         if array.ndim not in (1, 2) or array.shape[-1] != d:
             raise InvalidParameterError(
                 f"θ has shape {array.shape}; {self.name} expects ({d},) or (k, {d})"
             )
-        if not np.isfinite(array).all():
+        peak = float(np.abs(array).max()) if array.size else 0.0  # NaN or inf when θ has one
+        if not math.isfinite(peak):
             bad = np.argwhere(~np.isfinite(np.atleast_2d(array)))[0]
             raise InvalidParameterError(
                 f"θ has NaN or infinite entries (first at {tuple(int(i) for i in bad)}); "
                 "an MPC parameter (state, reference) must be finite"
             )
-        return array
+        return array, peak
 
     def linear_terms(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """``(q, h, b)`` for θ of shape ``(d,)`` or, vectorised, ``(k, d)``.
 
         One product with the stacked map ``[Q_θ; H_θ; B_θ]`` (built once);
-        ``q``, ``h`` and ``b`` are views into its result.
+        ``q``, ``h`` and ``b`` are views into its result. A finite θ so large
+        that they overflow raises :class:`InvalidParameterError`.
         """
-        theta = self.check_theta(theta)
+        theta, peak = self._checked_theta(theta)
         offset, stacked = self._stacked
-        values = offset + stacked @ theta if theta.ndim == 1 else offset + theta @ stacked.T
+        if peak <= self._overflow_free_peak:  # then |q|, |h|, |b| < the largest float
+            values = offset + stacked @ theta if theta.ndim == 1 else offset + theta @ stacked.T
+        else:
+            with np.errstate(over="ignore", invalid="ignore"):  # reported just below
+                values = offset + stacked @ theta if theta.ndim == 1 else offset + theta @ stacked.T
+            self._check_overflow(theta, values)
         n, m = self.n, self.m
         q, h = values[..., :n], values[..., n : n + m]
         return q, h, (values[..., n + m :] if self.A is not None else None)
+
+    @functools.cached_property
+    def _overflow_free_peak(self) -> float:
+        """The largest ``max |θ|`` for which ``q, h, b`` cannot overflow.
+
+        Each entry of ``offset + S θ`` is at most ``max|offset| + ‖S‖∞ max|θ|``
+        in magnitude; both terms kept under half the largest float keep it finite.
+        """
+        offset, stacked = self._stacked
+        half = 0.5 * float(np.finfo(np.float64).max)
+        if float(np.max(np.abs(offset), initial=0.0)) > half:
+            return -1.0  # absurd offsets: check every θ
+        row_sums = float(np.max(np.abs(stacked).sum(axis=1), initial=0.0))
+        return half / row_sums if row_sums > 0.0 else math.inf
+
+    def _check_overflow(self, theta: FloatArray, values: FloatArray) -> None:
+        """Raise :class:`InvalidParameterError` when a finite θ gave non-finite ``q, h, b``."""
+        bad = ~np.isfinite(values)
+        if not bad.any():
+            return
+        n, m = self.n, self.m
+        parts = [("q(θ)", bad[..., :n]), ("h(θ)", bad[..., n : n + m])]
+        if self.A is not None:
+            parts.append(("b(θ)", bad[..., n + m :]))
+        names = [name for name, mask in parts if mask.any()]
+        where = ""
+        if theta.ndim == 2:
+            where = f" (first in batch row {int(np.flatnonzero(bad.any(axis=1))[0])})"
+        raise InvalidParameterError(
+            f"θ is finite but too large (max |θ| = {float(np.abs(theta).max()):.3g}): "
+            f"{' and '.join(names)} overflow{'s' if len(names) == 1 else ''} to inf/NaN in "
+            f"float64{where}; {self.name} expects θ (state, reference) in physical units of "
+            "moderate size: check the units and scaling of θ"
+        )
 
     @functools.cached_property
     def _stacked(self) -> tuple[FloatArray, FloatArray]:
@@ -175,7 +219,7 @@ class ParametricQP:
 
     def instantiate_batch(self, theta: ArrayLike) -> list[QP]:
         """The QPs of a batch θ of shape ``(k, d)``, vectorised over the batch."""
-        q, h, b = self.linear_terms(np.atleast_2d(np.asarray(theta, dtype=float)))
+        q, h, b = self.linear_terms(np.atleast_2d(real_array(theta, "θ", InvalidParameterError)))
         return [
             QP.trusted(self.P, q[i], self.G, h[i], self.A, None if b is None else b[i], self.rows)
             for i in range(q.shape[0])
@@ -188,12 +232,12 @@ class ParametricQP:
         velocity, ...) onto the full MPC parameter (initial state, reference
         trajectory).
         """
-        M = np.asarray(matrix, dtype=float)
+        M = real_array(matrix, "compose: matrix")
         if M.ndim != 2 or M.shape[0] != self.n_params:
             raise InvalidProblemError(
                 f"compose: matrix has shape {M.shape}, expected ({self.n_params}, d_new)"
             )
-        c = np.zeros(self.n_params) if offset is None else np.asarray(offset, dtype=float)
+        c = np.zeros(self.n_params) if offset is None else real_array(offset, "compose: offset")
         b0 = b_theta = None
         if self.A is not None:
             assert self.b0 is not None and self.b_theta is not None

@@ -23,13 +23,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tmpc.errors import InvalidProblemError, NonConvexError
+from tmpc.errors import InvalidProblemError, NonConvexError, TmpcError
 from tmpc.qp.rows import RowMetadata
 
-__all__ = ["QP", "as_matrix", "check_convex"]
+__all__ = ["QP", "as_matrix", "check_convex", "check_variables", "real_array"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+_FLOAT64 = np.dtype(np.float64)
 
 
 def check_convex(P: FloatArray, name: str = "P") -> None:
@@ -50,11 +51,52 @@ def check_convex(P: FloatArray, name: str = "P") -> None:
             )
 
 
-def as_matrix(value: ArrayLike | None, name: str, shape: tuple[int | None, ...]) -> FloatArray:
+def real_array(
+    value: ArrayLike | None,
+    name: str,
+    error: type[TmpcError] = InvalidProblemError,
+    *,
+    copy: bool = False,
+) -> FloatArray:
+    """``value`` as a float64 array, or ``error`` naming ``name``.
+
+    Rejects what NumPy would convert badly: complex data (whose imaginary part
+    a float cast silently drops) and entries that are not numbers. A float64
+    array is returned as is unless ``copy``.
+    """
+    if type(value) is np.ndarray and value.dtype is _FLOAT64:  # the common, valid case
+        return np.array(value) if copy else value  # np.array keeps the memory layout
     try:
-        array = np.array(value, dtype=float)  # always a copy: QPs do not alias user data
-    except (TypeError, ValueError) as error:
-        raise InvalidProblemError(f"{name} is not a numeric array: {error}") from error
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nested lists
+        raise error(
+            f"{name} is not a numeric array ({exc}): {name} must hold real numbers"
+        ) from exc
+    if np.iscomplexobj(raw):
+        raise error(
+            f"{name} is complex ({raw.dtype}); tmpc's QPs are real: pass the real data "
+            f"(e.g. {name}.real after checking that the imaginary part is zero)"
+        )
+    try:
+        return np.array(raw, dtype=float) if copy else np.asarray(raw, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise error(
+            f"{name} is not a numeric array ({exc}): {name} must hold real numbers"
+        ) from exc
+
+
+def check_variables(n: int, what: str = "QP") -> None:
+    """Raise :class:`InvalidProblemError` unless the problem has decision variables (n >= 1)."""
+    if n == 0:
+        raise InvalidProblemError(
+            f"P has shape (0, 0): the {what} has no decision variables (n = 0), so there is "
+            "nothing to optimise and the solvers disagree on what to return; give P at least "
+            "one row and column (or drop the empty problem before solving it)"
+        )
+
+
+def as_matrix(value: ArrayLike | None, name: str, shape: tuple[int | None, ...]) -> FloatArray:
+    array = real_array(value, name, copy=True)  # always a copy: QPs do not alias user data
     if array.ndim != len(shape) or any(
         want is not None and got != want for got, want in zip(array.shape, shape, strict=False)
     ):
@@ -105,6 +147,7 @@ class QP:
         n = P.shape[0]
         if P.shape != (n, n):
             raise InvalidProblemError(f"P has shape {P.shape}, expected a square (n, n) matrix")
+        check_variables(n)
         q = as_matrix(self.q, "q", (n,))
         G = as_matrix(np.zeros((0, n)) if self.G is None else self.G, "G", (None, n))
         h = as_matrix(np.zeros(0) if self.h is None else self.h, "h", (G.shape[0],))

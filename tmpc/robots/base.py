@@ -21,12 +21,33 @@ from numpy.typing import ArrayLike, NDArray
 from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.qp.parametric import ParametricQP
 
-__all__ = ["ClosedLoop", "Controller", "ParameterLayout", "Robot"]
+__all__ = ["ClosedLoop", "Controller", "ParameterLayout", "Robot", "check_count", "check_seed"]
 
 FloatArray = NDArray[np.float64]
 
 #: A controller maps θ to the optimal decision vector z of ``robot.qp``.
 Controller = Callable[[FloatArray], FloatArray]
+
+
+def check_count(n: object, name: str = "n") -> None:
+    """Raise :class:`InvalidParameterError` unless ``n`` is a positive integer (not a bool)."""
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n <= 0:
+        raise InvalidParameterError(
+            f"{name} must be a positive integer, got {n!r}; pass e.g. {name}=10"
+        )
+
+
+def check_seed(seed: object) -> None:
+    """Raise :class:`InvalidParameterError` unless ``seed`` is an integer >= 0 (not a bool).
+
+    The samplers pass it to ``numpy.random.default_rng``; an explicit seed keeps
+    every draw reproducible (same seed, same samples).
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise InvalidParameterError(
+            f"seed must be an integer >= 0, got {type(seed).__name__} {seed!r}; "
+            "pass e.g. seed=0 (the same seed gives the same samples)"
+        )
 
 
 @dataclass(frozen=True)
@@ -116,7 +137,11 @@ class Robot(ABC):
 
     @abstractmethod
     def sample(self, n: int, seed: int) -> FloatArray:
-        """``(n, d)`` parameters drawn from the documented default distribution."""
+        """``(n, d)`` parameters drawn from the documented default distribution.
+
+        ``n`` is a positive integer and ``seed`` an integer >= 0 (see
+        :func:`check_count` and :func:`check_seed`, which implementations call).
+        """
 
     @abstractmethod
     def theta(self, state: ArrayLike, reference: ArrayLike | None = None) -> FloatArray:
@@ -132,7 +157,8 @@ class Robot(ABC):
 
     @abstractmethod
     def initial_states(self, n: int, seed: int) -> FloatArray:
-        """``(n, n_sim)`` simulator states to start closed loops from."""
+        """``(n, n_sim)`` simulator states to start closed loops from (``n``, ``seed`` as
+        in :meth:`sample`)."""
 
     @property
     @abstractmethod
@@ -147,8 +173,7 @@ class Robot(ABC):
         reference: ArrayLike | None = None,
     ) -> ClosedLoop:
         """Run ``controller`` in closed loop for ``steps`` steps from ``x0``."""
-        if steps <= 0:
-            raise InvalidParameterError(f"steps must be positive, got {steps}")
+        check_count(steps, "steps")
         state = np.asarray(x0, dtype=float).copy()
         states, inputs, thetas, decisions, times = [state], [], [], [], []
         for _ in range(steps):
@@ -185,8 +210,9 @@ class Robot(ABC):
         are concatenated and the first ``n`` returned: the distribution an MPC
         meets in use.
         """
-        if n <= 0:
-            raise InvalidParameterError(f"n must be positive, got {n}")
+        check_count(n)
+        check_seed(seed)
+        check_count(episode_steps, "episode_steps")
         episodes = -(-n // episode_steps)
         thetas = [
             self.simulate(x0, controller, episode_steps).thetas

@@ -33,9 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tmpc.errors import ConfigError, InvalidParameterError
+from tmpc.errors import ConfigError
 from tmpc.mpc.linear_mpc import LinearMPC
-from tmpc.robots.base import ParameterLayout, Robot
+from tmpc.robots.base import ParameterLayout, Robot, check_count, check_seed
 
 __all__ = ["LinearRobot", "LinearRobotConfig"]
 
@@ -125,14 +125,14 @@ class LinearRobot(Robot):
         return self.config.sampling_period
 
     def initial_states(self, n: int, seed: int) -> FloatArray:
-        if n <= 0:
-            raise InvalidParameterError(f"n must be positive, got {n}")
+        check_count(n)
+        check_seed(seed)
         return np.random.default_rng(seed).uniform(self._low, self._high, (n, self.mpc.nx))
 
     def sample(self, n: int, seed: int) -> FloatArray:
+        check_count(n)
+        check_seed(seed)
         rng = np.random.default_rng(seed)
-        if n <= 0:
-            raise InvalidParameterError(f"n must be positive, got {n}")
         x0 = rng.uniform(self._low, self._high, (n, self.mpc.nx))
         if self._target is None:
             return x0

@@ -23,7 +23,7 @@ from tmpc.errors import (
     TmpcError,
     UnboundedProblemError,
 )
-from tmpc.qp.certificate import Tolerances, certify
+from tmpc.qp.certificate import Tolerances, certify, resolve_tolerances
 from tmpc.qp.program import QP
 from tmpc.qp.solution import (
     STATUS_FAILED,
@@ -148,6 +148,7 @@ def solve(
     """
     _load_adapters()
     adapter = get_adapter(solver)
+    tolerances = None if tolerances is None else resolve_tolerances(tolerances)
     try:
         if warm_start is not None:
             warm_start.check(qp)  # shapes and finiteness, before any backend sees it

@@ -19,6 +19,7 @@ default), so the same data, config and seed give the same weights.
 from __future__ import annotations
 
 import copy
+import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -141,12 +142,41 @@ def make_loss(kind: str, positive_weight: float = 1.0) -> LossFn:
     raise ConfigError(f"unknown loss {kind!r}; use 'bce', 'mse' or 'regression'")
 
 
+# The device names resolve_device accepts (cuda:N for any index N >= 0).
+_DEVICE_FORMS = '"auto", "cpu", "cuda" or "cuda:N" (N = 0, 1, ...)'
+
+
 def resolve_device(device: str) -> torch.device:
-    """``"auto"`` → CUDA when present, else CPU; otherwise ``torch.device(device)``."""
+    """``"auto"`` → CUDA when present, else CPU; ``"cpu"``, ``"cuda"``, ``"cuda:N"`` as given.
+
+    Anything else, and a CUDA device this machine does not have, raises
+    :class:`~tmpc.errors.ConfigError` naming the device and the accepted forms.
+    """
+    if not isinstance(device, str):
+        raise ConfigError(
+            f"--device must be a string ({_DEVICE_FORMS}), got {type(device).__name__} {device!r}"
+        )
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ConfigError(f"--device {device}: no CUDA device here; use --device cpu or auto")
+    if device == "cpu":
+        return torch.device("cpu")
+    match = re.fullmatch(r"cuda(?::(\d+))?", device)
+    if match is None:
+        raise ConfigError(
+            f"--device {device!r} is not a device tmpc trains on; use {_DEVICE_FORMS}"
+        )
+    if not torch.cuda.is_available():
+        raise ConfigError(
+            f"--device {device}: no CUDA device here (torch.cuda.is_available() is false, "
+            f"torch {torch.__version__}); use --device cpu or auto"
+        )
+    count = torch.cuda.device_count()
+    if match.group(1) is not None and int(match.group(1)) >= count:
+        raise ConfigError(
+            f"--device {device}: this machine has {count} CUDA device"
+            f"{'' if count == 1 else 's'} (cuda:0 to cuda:{count - 1}); use one of them, "
+            "cuda, cpu or auto"
+        )
     return torch.device(device)
 
 

@@ -158,7 +158,7 @@ def nmpc_section(ctx: ReportContext) -> list[str]:
     lines += [
         *ctx.figure(NMPC_STEM, "NMPC time vs number of obstacles", "tmpc bench nmpc"),
         *table(present, rows, "ll"),
-        *_nmpc_reasons(summary, ctx),
+        *_nmpc_reasons(summary, ctx, frame),
     ]
     return lines
 
@@ -169,7 +169,23 @@ def _plain(value: object) -> str:
     return str(value)
 
 
-def _nmpc_reasons(summary: pd.DataFrame, ctx: ReportContext) -> list[str]:
+def _feasibility_claim(frame: pd.DataFrame, k: int, method: str) -> str:
+    """What ``nmpc.csv``'s ``feasible`` column says of ``method``'s answers at K = ``k``."""
+    if "feasible" not in frame.columns:
+        return "with feasibility not recorded in `nmpc.csv` (no `feasible` column)"
+    rows = frame[(frame["obstacles"] == k) & (frame["method"] == method)]
+    if rows.empty:
+        return f"with no `{method}` answers at K = {k} in `nmpc.csv`"
+    recorded = rows["feasible"].dropna()
+    feasible = recorded.astype(str).str.lower().isin(["true", "1", "1.0"])
+    infeasible, unrecorded = int((~feasible).sum()), len(rows) - len(recorded)
+    if infeasible == 0 and unrecorded == 0:
+        return "with every answer feasible for all K obstacles"
+    claim = f"with {infeasible} of {len(rows)} answers **not feasible** for all K obstacles"
+    return claim + (f" ({unrecorded} not verified)" if unrecorded else "")
+
+
+def _nmpc_reasons(summary: pd.DataFrame, ctx: ReportContext, frame: pd.DataFrame) -> list[str]:
     k = int(summary["obstacles"].max())
     at_k = summary[summary["obstacles"] == k].set_index("method")
 
@@ -180,7 +196,7 @@ def _nmpc_reasons(summary: pd.DataFrame, ctx: ReportContext) -> list[str]:
     gpu = (info.get("devices") or {}).get("cuda")
     text = (
         f"At K = {k} obstacles, learned removal answers {times(get('learned', 'speedup'))} "
-        f"faster than the full NMPC (mean times), with every answer feasible for all K obstacles "
+        f"faster than the full NMPC (mean times), {_feasibility_claim(frame, k, 'learned')} "
         f"and {pct(get('learned', 'kkt_%'), True)} of them KKT points of the full problem. "
         f"Merging by log-sum-exp after removal gives {times(get('learned+lse', 'speedup'))}; "
         f"only {pct(get('learned+lse', 'kkt_%'), True)} of merged answers are KKT points of the "
