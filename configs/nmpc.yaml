@@ -14,7 +14,7 @@ problem:
   turn_rate_weight: 0.1
   safety_margin: 0.1     # m, added to every radius
   beta: 20.0             # 1/m^2, log-sum-exp sharpness
-  tolerances: default    # tmpc.qp.certificate.PROFILES entry for verification
+  tolerances: nlp        # tmpc.qp.certificate.PROFILES entry for verification (IPOPT answers)
   ipopt: {tol: 1.0e-8, max_iter: 300}
 scenario:
   goal_distance: [3.0, 6.0]

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from tmpc.errors import (
+    ConfigError,
     DataNotFoundError,
     InfeasibleProblemError,
     InvalidProblemError,
@@ -87,7 +88,7 @@ def test_paper_solvers_are_seven_and_have_a_tolerance() -> None:
 @pytest.mark.parametrize("solver", SOLVERS + EXTRA_SOLVERS)
 def test_capability_facts_agree(solver) -> None:
     cls = solvers_base.registered()[solver]
-    assert cls.persistent_workspace == callable(getattr(cls, "sequence", None))
+    assert cls.persistent_workspace == (cls.sequence is not SolverAdapter.sequence)
     if cls.exact_hot:  # an exact workspace answer needs a workspace and an exact method
         assert cls.persistent_workspace and cls.exact_vertex
 
@@ -380,3 +381,37 @@ def test_template_answers_crossed_limits_infeasible(infeasible_qp) -> None:
     assert solution.status == STATUS_INFEASIBLE and solution.iterations == 0
     assert "lower limit above upper limit" in str(solution.raw_status)
     assert solution.x is None and solution.setup_time > 0 and solution.solve_time == 0
+
+
+def test_class_keywords_set_the_facts_and_their_defaults() -> None:
+    class Keyworded(_Scripted, name="keyworded", module="numpy", consumes=("y", "active")):
+        pass
+
+    class Extra(SolverAdapter, name="extra_backend", in_extras=True, exact_vertex=True):
+        def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> Any:
+            raise AssertionError("never called")
+
+    assert (Keyworded.name, Keyworded.module) == ("keyworded", "numpy")
+    flags = (Keyworded.uses_primal_start, Keyworded.uses_dual_start, Keyworded.uses_working_set)
+    assert flags == (False, True, True)
+    assert Keyworded.install_hint == _Scripted.install_hint  # inherited, not a default
+    assert Extra.module == "extra_backend" and Extra.exact_vertex and not Extra.uses_dual_start
+    assert Extra.install_hint == "pip install extra_backend (or pip install 'tmpc[extras]')"
+    with pytest.raises(ConfigError, match=r"unknown class keyword.*exact_vertx"):
+
+        class Misspelt(_Scripted, exact_vertx=True):
+            pass
+
+    with pytest.raises(ConfigError, match=r"consumes='z'"):
+
+        class Unknown(_Scripted, consumes=("x", "z")):
+            pass
+
+
+@pytest.mark.parametrize("solver", ["cvxopt", "osqp"])
+def test_sequence_needs_a_persistent_workspace(solver) -> None:
+    _require(solver)
+    adapter = get_adapter(solver)
+    assert not adapter.persistent_workspace
+    with pytest.raises(SolverNotAvailableError, match="no persistent workspace"):
+        adapter.sequence()

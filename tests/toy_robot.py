@@ -32,7 +32,7 @@ is how the tests exercise the fallback solvers.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -163,13 +163,8 @@ def not_a_robot(**overrides: Any) -> object:
 
 
 @register
-class ZeroAdapter(SolverAdapter):
+class ZeroAdapter(SolverAdapter, name="toy_zero", module="numpy"):
     """A wrong solver: always answers x = 0 with zero duals, claiming optimality."""
-
-    name = "toy_zero"
-    module = "numpy"
-    install_hint = "pip install numpy"
-    default_settings: ClassVar[dict[str, Any]] = {}
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         return RawAnswer(STATUS_OPTIMAL, x=np.zeros(qp.n), y=np.zeros(qp.m))

@@ -60,25 +60,20 @@ if TYPE_CHECKING:
 
 __version__ = "0.1.0"
 
-# name -> (module, attribute): resolved on first access (PEP 562).
-_LAZY: dict[str, tuple[str, str]] = {
-    "QP": ("tmpc.qp.program", "QP"),
-    "ParametricQP": ("tmpc.qp.parametric", "ParametricQP"),
-    "Certificate": ("tmpc.qp.certificate", "Certificate"),
-    "Tolerances": ("tmpc.qp.certificate", "Tolerances"),
-    "certify": ("tmpc.qp.certificate", "certify"),
-    "Solution": ("tmpc.qp.solution", "Solution"),
-    "WarmStart": ("tmpc.qp.solution", "WarmStart"),
-    "LinearMPC": ("tmpc.mpc.linear_mpc", "LinearMPC"),
-    "ROBOTS": ("tmpc.robots", "ROBOTS"),
-    "load_robot": ("tmpc.robots", "load"),
-    "SOLVERS": ("tmpc.solvers", "SOLVERS"),
-    "available_solvers": ("tmpc.solvers", "available_solvers"),
-    "solve": ("tmpc.solvers", "solve"),
-    "TransformerMPC": ("tmpc.control.loop", "TransformerMPC"),
-    "PipelineConfig": ("tmpc.control.types", "PipelineConfig"),
-    "Result": ("tmpc.control.types", "Result"),
+# The public names by the module that defines them, resolved on first access (PEP 562);
+# ``load_robot`` is ``tmpc.robots.load``.
+_HOMES: dict[str, tuple[str, ...]] = {
+    "tmpc.qp.program": ("QP",),
+    "tmpc.qp.parametric": ("ParametricQP",),
+    "tmpc.qp.certificate": ("Certificate", "Tolerances", "certify"),
+    "tmpc.qp.solution": ("Solution", "WarmStart"),
+    "tmpc.mpc.linear_mpc": ("LinearMPC",),
+    "tmpc.robots": ("ROBOTS", "load_robot"),
+    "tmpc.solvers": ("SOLVERS", "available_solvers", "solve"),
+    "tmpc.control.loop": ("TransformerMPC",),
+    "tmpc.control.types": ("PipelineConfig", "Result"),
 }
+_LAZY = {name: module for module, names in _HOMES.items() for name in names}
 
 __all__ = [
     "QP",
@@ -119,10 +114,10 @@ __all__ = [
 
 def __getattr__(name: str) -> Any:
     try:
-        module, attribute = _LAZY[name]
+        module = _LAZY[name]
     except KeyError:
         raise AttributeError(f"module 'tmpc' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), attribute)
+    value = getattr(importlib.import_module(module), "load" if name == "load_robot" else name)
     globals()[name] = value  # later lookups skip this function
     return value
 

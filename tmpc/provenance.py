@@ -57,6 +57,13 @@ def cpu_model() -> str:
 OUTPUT_FOLDERS = ("results", "figures", "paper", "datasets", "models", "runs", "README.md")
 
 
+def _git(*args: str) -> str:
+    """The stripped standard output of ``git args`` run in the repository."""
+    return subprocess.run(
+        ["git", *args], cwd=REPO_ROOT, capture_output=True, text=True, check=True, timeout=10
+    ).stdout.strip()
+
+
 def git_commit() -> str:
     """The repository's HEAD commit, with ``-dirty`` when tracked code has changes.
 
@@ -64,23 +71,9 @@ def git_commit() -> str:
     not counted.
     """
     try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=REPO_ROOT,
-            capture_output=True,
-            text=True,
-            check=True,
-            timeout=10,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no", "--", "."]
-            + [f":!{folder}" for folder in OUTPUT_FOLDERS],
-            cwd=REPO_ROOT,
-            capture_output=True,
-            text=True,
-            check=True,
-            timeout=10,
-        ).stdout.strip()
+        commit = _git("rev-parse", "HEAD")
+        excluded = [f":!{folder}" for folder in OUTPUT_FOLDERS]
+        dirty = _git("status", "--porcelain", "--untracked-files=no", "--", ".", *excluded)
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return commit + ("-dirty" if dirty else "")

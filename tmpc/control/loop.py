@@ -26,18 +26,21 @@ For one parameter θ of a :class:`~tmpc.qp.parametric.ParametricQP`,
    rows the reduced solution violates are removed ones, they are added back and
    the reduced QP re-solved, started from the previous answer, for at most
    ``max_repair_rounds`` rounds.
-6. **Full** (``_solve_full``): otherwise the full QP is solved. Every returned
-   answer carries a certificate of the original QP; if even the full solve
-   cannot be certified, :class:`~tmpc.errors.SolverFailedError` is raised — an
-   uncertified answer is never returned.
+6. **Full** (``_solve_full``): otherwise the full QP is solved. An infeasible
+   or unbounded QP raises :class:`~tmpc.errors.InfeasibleProblemError` or
+   :class:`~tmpc.errors.UnboundedProblemError`; a backend that fails on a
+   feasible QP hands it to the exact path.
+7. **Exact** (:mod:`tmpc.control.exactness`): every answer is checked to be a
+   vertex holding at the ``exact`` profile; one that is not is replaced by the
+   vertex behind it, or DAQP solves the whole QP (``path == "exact"``). An
+   uncertified or ε-optimal answer is never returned.
 
 Answers of backends that are not exact active-set methods (``adapter.exact_vertex``
 false: interior-point, ADMM and proximal methods, HiGHS) are ε-optimal; they are
 polished into the exact solution on their active set (a KKT solve) when that
 certifies too (``PipelineConfig.polish``), so that every backend returns the
-same z*. A reduced answer that fails certification in a way repair cannot fix,
-and a full answer that narrowly fails, are polished on their loosely detected
-active set instead (:mod:`tmpc.control.polishing`).
+same z*; answers that narrowly fail are polished on their loosely detected
+active set (:mod:`tmpc.control.polishing`).
 
 The analytic variant (paper Section III-D, ``_analytic_path``) replaces step 3
 by the KKT solve of the rows with :math:`p_i \ge 0.5` as equalities
@@ -45,8 +48,7 @@ by the KKT solve of the rows with :math:`p_i \ge 0.5` as equalities
 (all rows feasible, multipliers non-negative); otherwise it continues with
 steps 3, 5 and 6. For an active set whose solution map is cached, answer,
 ``q(θ)``, ``h(θ)`` and the certificate's residuals come from one compiled call
-(:meth:`tmpc.qp.analytic.AnalyticSolver.certified`), without building the QP
-first; the same residuals as :func:`~tmpc.qp.certificate.certify`.
+(:meth:`tmpc.qp.analytic.AnalyticSolver.certified`), without building the QP.
 
 With ``hot_fallback`` (backends with ``adapter.persistent_workspace``: DAQP,
 qpOASES), steps 2–5 are replaced by the full QP in the backend's persistent
@@ -59,11 +61,12 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Protocol, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from tmpc.control.exactness import ExactGate
 from tmpc.control.polishing import Polisher
 from tmpc.control.reduced import ReducedPath, primal_start
 from tmpc.control.types import (
@@ -76,29 +79,18 @@ from tmpc.control.types import (
     Result,
     Timing,
 )
-from tmpc.errors import ConfigError, SolverFailedError
+from tmpc.errors import ConfigError
 from tmpc.learn.predictor import Predictor
 from tmpc.qp.certificate import PROFILES, Tolerances, certify
 from tmpc.qp.parametric import ParametricQP
 from tmpc.qp.polish import CholeskyKKT
 from tmpc.qp.program import QP
-from tmpc.qp.solution import Solution, WarmStart
-from tmpc.solvers import get_adapter
+from tmpc.qp.solution import STATUS_INFEASIBLE, STATUS_UNBOUNDED, Solution, WarmStart
+from tmpc.solvers import get_adapter, raise_for_status
 from tmpc.solvers import solve as solve_qp
+from tmpc.solvers.base import Workspace
 
 __all__ = ["PATHS", "PipelineConfig", "Result", "Timing", "TransformerMPC"]
-
-
-class _Workspace(Protocol):
-    """A backend's persistent workspace (``adapter.sequence(settings)``): QPs sharing P, G, A."""
-
-    def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution: ...
-
-
-class _PersistentAdapter(Protocol):
-    """An adapter with ``persistent_workspace`` true."""
-
-    def sequence(self, settings: dict[str, Any] | None = None) -> _Workspace: ...
 
 
 class TransformerMPC:
@@ -144,17 +136,20 @@ class TransformerMPC:
         self._settings = {**self.adapter.default_settings, **config.settings}
         kkt = CholeskyKKT.maybe(qp.P) if config.polish else None
         self._polisher = Polisher(config.polish, self.adapter.exact_vertex, self.tolerances, kkt)
+        self._gate = ExactGate(
+            self.adapter.exact_vertex, self.tolerances, kkt or CholeskyKKT.maybe(qp.P)
+        )
         self._reduced = ReducedPath(
             self.adapter, config, self._settings, self.tolerances, self._polisher
         )
-        self._hot: _Workspace | None = None
+        self._hot: Workspace | None = None
         if config.hot_fallback:
             if not self.adapter.persistent_workspace:
                 raise ConfigError(
                     f"hot_fallback needs a backend with a persistent workspace (daqp, qpoases); "
                     f"{config.solver} has none: use hot_fallback=False"
                 )
-            self._hot = cast(_PersistentAdapter, self.adapter).sequence(self._settings)
+            self._hot = self.adapter.sequence(self._settings)
         self._analytic = None
         if config.analytic:
             from tmpc.qp.analytic import AnalyticSolver
@@ -221,6 +216,7 @@ class TransformerMPC:
             attempt = self._reduced.finish(qp, attempt, timing)  # polish, or rescue
         if attempt.answer is None:
             attempt = self._solve_full(qp, prediction, attempt, timing)  # 6. full, or raise
+        attempt = self._gate.check(qp, attempt, timing)  # exact, or the exact path
         return _result(attempt, prediction, timing)
 
     def _predict(self, theta: ArrayLike, timing: Timing) -> Prediction:
@@ -275,19 +271,11 @@ class TransformerMPC:
         timing.full += time.perf_counter() - start
         answer = self._full_answer(qp, solution, timing)
         if answer is None:
-            raise SolverFailedError(
-                f"{self.config.solver} could not certify the full QP either (status "
-                f"{solution.status!r}, {solution.raw_status!r}); no answer is returned. Try "
-                "another solver or a looser tolerance profile."
-            )
-        return Attempt(
-            "full",
-            np.ones(qp.m, dtype=bool),
-            rounds=attempt.rounds,
-            iterations=attempt.iterations + max(solution.iterations, 0),
-            reduced_solve_time=attempt.reduced_solve_time,
-            answer=answer,
-        )
+            if solution.status in (STATUS_INFEASIBLE, STATUS_UNBOUNDED):
+                raise_for_status(solution, qp)  # the QP at θ has no optimum at all
+            failure = f"{self.config.solver}: status {solution.status!r}, {solution.raw_status!r}"
+            return self._gate.exact_path(qp, attempt, timing, failure)
+        return attempt.on_whole_qp("full", qp.m, solution.iterations, answer)
 
     def _full_solution(self, qp: QP, warm: WarmStart | None) -> Solution:
         """The backend's full-QP answer, certified but not checked (``solution.certificate``)."""
@@ -348,9 +336,9 @@ class TransformerMPC:
         if fused is None:
             return None
         x, y, q, h, certificate = fused
-        if not certificate.optimal:
+        if not (certificate.optimal and certificate.exact):
             return QP.trusted(self.qp.P, q, self.qp.G, h, None, None, self.qp.rows)
-        return _analytic_attempt(Answer(x, y, None, certificate), active, timing)
+        return _analytic_attempt(Answer(x, y, None, certificate, True), active, timing)
 
     def _try_analytic(
         self, theta: ArrayLike, qp: QP, prediction: Prediction, timing: Timing
@@ -367,9 +355,9 @@ class TransformerMPC:
         x, y, y_eq = candidate
         certificate = certify(qp, x, y, self.tolerances, y_eq=y_eq)
         timing.verify = time.perf_counter() - start
-        if not certificate.optimal:
+        if not (certificate.optimal and certificate.exact):  # the right set's KKT point is exact
             return None
-        return _analytic_attempt(Answer(x, y, y_eq, certificate), active, timing)
+        return _analytic_attempt(Answer(x, y, y_eq, certificate, True), active, timing)
 
 
 def _analytic_attempt(answer: Answer, active: BoolArray, timing: Timing) -> Attempt:

@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from tmpc.control.types import LOOSE_ACTIVE, Answer, BoolArray, FloatArray, Timing
-from tmpc.qp.certificate import Tolerances
+from tmpc.qp.certificate import PROFILES, Tolerances
 from tmpc.qp.polish import CholeskyKKT, polish_working_set
 from tmpc.qp.program import QP
 
@@ -84,6 +84,7 @@ class Polisher:
 
     def _on(self, qp: QP, working: BoolArray, timing: Timing, start: float) -> Answer | None:
         """The certified KKT point from the working set ``working``; polish time since ``start``."""
-        polished = polish_working_set(qp, working, self.tolerances, kkt=self.kkt)
+        # certified at the exact profile: a polished answer is the vertex, not a point near it
+        polished = polish_working_set(qp, working, PROFILES["exact"], kkt=self.kkt)
         timing.polish += time.perf_counter() - start
         return Answer.of(polished)

@@ -43,7 +43,7 @@ BoolArray = NDArray[np.bool_]
 
 #: How an answer was obtained: the first reduced solve, after repair rounds,
 #: by the full QP, or by the analytic KKT path.
-PATHS = ("reduced", "repaired", "full", "analytic")
+PATHS = ("reduced", "repaired", "full", "analytic", "exact")
 #: Probability from which a row is *likely* active: the initial working set handed to the
 #: backends that use one, and the set the analytic path solves as equalities. It is not the
 #: predictor's threshold (which decides the kept rows, chosen on validation data for
@@ -93,19 +93,24 @@ class Answer:
     certificate:
         :func:`~tmpc.qp.certificate.certify` of ``(x, y, y_eq)`` for the original QP; an
         :class:`Answer` the loop returns always has ``certificate.optimal``.
+    vertex:
+        True when ``x`` solves the KKT system of its active set (a polished or analytic
+        answer, or one of an exact active-set method): exact to rounding once its
+        certificate holds at the ``exact`` profile.
     """
 
     x: FloatArray
     y: FloatArray
     y_eq: FloatArray | None
     certificate: Certificate
+    vertex: bool = False
 
     @classmethod
     def of(
         cls, point: tuple[FloatArray, FloatArray, FloatArray | None, Certificate] | None
     ) -> Answer | None:
         """The record of a ``(z, y, y_eq, certificate)`` from :mod:`tmpc.qp.polish`, or ``None``."""
-        return None if point is None else cls(*point)
+        return None if point is None else cls(*point, vertex=True)
 
 
 @dataclass(slots=True)
@@ -157,6 +162,21 @@ class Attempt:
             answer,
             self.solution,
             violated,
+        )
+
+    def on_whole_qp(self, path: str, m: int, iterations: int, answer: Answer) -> Attempt:
+        """The attempt after a solve of the whole QP (``m`` rows) that found ``answer``.
+
+        Repair rounds, iterations and t_RMPC of this attempt stay counted;
+        ``iterations`` are the whole solve's.
+        """
+        return Attempt(
+            path,
+            np.ones(m, dtype=bool),
+            rounds=self.rounds,
+            iterations=self.iterations + max(iterations, 0),
+            reduced_solve_time=self.reduced_solve_time,
+            answer=answer,
         )
 
 
@@ -279,7 +299,11 @@ class Result:
     y_eq:
         ``(p,)`` equality duals, or ``None``.
     path:
-        One of :data:`PATHS`.
+        One of :data:`PATHS`: ``"reduced"`` (the predicted rows sufficed), ``"repaired"``
+        (violated rows were added), ``"full"`` (the configured backend on the whole QP),
+        ``"analytic"`` (the KKT solve of the predicted set), ``"exact"`` (tmpc's own exact
+        path: the configured backend failed, or its answer had no exact vertex, so DAQP
+        solved the whole QP).
     kept:
         ``(m,)`` rows of the last reduced QP (all rows for the full path).
     predicted:

@@ -122,9 +122,9 @@ def block_context(config: SweepSettings, robot_name: str, solver: str) -> BlockC
     )
     frequent = frequent_sets(dataset.active[dataset.split(config.split_seed).train])
     analytic.warm_analytic(frequent)
-    sequence = getattr(pipeline.adapter, "sequence", None)
+    persistent = pipeline.adapter.persistent_workspace
     analytic_hot = None
-    if sequence is not None:
+    if persistent:
         hot_config = PipelineConfig(**{**base.__dict__, "analytic": True, "hot_fallback": True})
         analytic_hot = TransformerMPC(qp, pipeline.predictor, config=hot_config)
         analytic_hot.warm_analytic(frequent)
@@ -138,7 +138,7 @@ def block_context(config: SweepSettings, robot_name: str, solver: str) -> BlockC
         oracle,
         analytic,
         dataset.fingerprint,
-        sequence(pipeline.settings) if sequence is not None else None,
+        pipeline.adapter.sequence(pipeline.settings) if persistent else None,
         analytic_hot,
     )
 

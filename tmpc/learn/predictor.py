@@ -83,32 +83,33 @@ class Predictor(ABC):
         return probabilities >= self.threshold, start
 
 
-class KeepAllPredictor(Predictor):
+class _FixedPredictor(Predictor):
+    """The same :attr:`probability` for every row whatever θ, and no warm start."""
+
+    probability: float
+
+    def __init__(self, n_params: int, n_rows: int) -> None:
+        self.n_params = n_params
+        self.n_rows = n_rows
+        self._probabilities = np.full(n_rows, self.probability)
+
+    def predict(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray | None]:
+        self.check_theta(theta)
+        return self._probabilities, None
+
+
+class KeepAllPredictor(_FixedPredictor):
     """Predicts every row active: the reduced QP is the full QP (a sanity bound)."""
 
-    def __init__(self, n_params: int, n_rows: int) -> None:
-        self.name = "keep_all"
-        self.n_params = n_params
-        self.n_rows = n_rows
-        self._ones = np.ones(n_rows)
-
-    def predict(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray | None]:
-        self.check_theta(theta)
-        return self._ones, None
+    name = "keep_all"
+    probability = 1.0
 
 
-class AllInactivePredictor(Predictor):
+class AllInactivePredictor(_FixedPredictor):
     """Predicts no row active: the reduced QP is unconstrained (a naive baseline)."""
 
-    def __init__(self, n_params: int, n_rows: int) -> None:
-        self.name = "all_inactive"
-        self.n_params = n_params
-        self.n_rows = n_rows
-        self._zeros = np.zeros(n_rows)
-
-    def predict(self, theta: ArrayLike) -> tuple[FloatArray, FloatArray | None]:
-        self.check_theta(theta)
-        return self._zeros, None
+    name = "all_inactive"
+    probability = 0.0
 
 
 class OraclePredictor(Predictor):

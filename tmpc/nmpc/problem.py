@@ -112,7 +112,7 @@ class NMPCConfig:
     turn_rate_weight: float = 0.1
     safety_margin: float = 0.1
     beta: float = 20.0
-    tolerances: str = "default"
+    tolerances: str = "nlp"
     restart: bool = True
     ipopt: dict[str, Any] = field(default_factory=_default_ipopt)
 

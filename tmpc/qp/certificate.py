@@ -83,11 +83,32 @@ class Tolerances:
                 )
 
 
-#: Named tolerance profiles. ``default`` is what datasets and the pipeline use.
+#: Named tolerance profiles. Each bound is an absolute floor plus ``relative`` times the
+#: size of the data the residual is made of, so a relative term only matters for large
+#: data: with ``default``, data of size 1e3 doubles the 1e-6 floor and data of size 1e5
+#: (Crazyflie's ``|Gᵀy|``) allows 1e-4, never 1e-1.
+#:
+#: ``exact``
+#:     The bar of an answer returned as optimal: an exact vertex (a KKT solve on its
+#:     active set) meets it to rounding; an ε-optimal interior-point answer does not.
+#:     :func:`tmpc.solvers.solve` and the execution loop return only answers that hold
+#:     at ``exact``.
+#: ``high``
+#:     Tight certification of a backend's own answer (1e-9 floors).
+#: ``default``
+#:     What a backend's answer must meet to be taken up at all (1e-6 floors); datasets,
+#:     the solvers' ``certify_tolerances`` and the execution loop use it.
+#: ``low``
+#:     A loose screen (1e-4 floors), e.g. for regularised backends before polishing.
+#: ``nlp``
+#:     For the NMPC's IPOPT answers (:mod:`tmpc.nmpc.verify`), which are ε-optimal by
+#:     nature: 1e-6 floors and 1e-6 relative terms. No QP answer is certified with it.
 PROFILES: dict[str, Tolerances] = {
-    "high": Tolerances(1e-9, 1e-9, 1e-9, 1e-9, 1e-7, 1e-7),
-    "default": Tolerances(),
-    "low": Tolerances(1e-4, 1e-4, 1e-4, 1e-4, 1e-4, 1e-4),
+    "exact": Tolerances(1e-9, 1e-9, 1e-9, 1e-12, 1e-9, 1e-9),
+    "high": Tolerances(1e-9, 1e-9, 1e-9, 1e-10, 1e-7, 1e-7),
+    "default": Tolerances(1e-6, 1e-6, 1e-6, 1e-9, 1e-6, 1e-6),
+    "low": Tolerances(1e-4, 1e-4, 1e-4, 1e-6, 1e-4, 1e-4),
+    "nlp": Tolerances(1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-6),
 }
 
 
@@ -141,6 +162,10 @@ class Certificate:
         The tolerances the verdict used.
     bounds:
         The scaled bound each residual was compared with.
+    scales:
+        The size of the data each residual is made of (what ``tolerances.relative``
+        multiplies), so that :meth:`holds` can judge the same residuals at another
+        profile without recomputing them.
     """
 
     primal_residual: float
@@ -153,16 +178,11 @@ class Certificate:
     y: NDArray[np.float64] = field(repr=False)
     tolerances: Tolerances = field(repr=False)
     bounds: dict[str, float] = field(repr=False)
+    scales: dict[str, float] = field(repr=False, default_factory=dict)
 
     def failures(self) -> list[str]:
         """One sentence per condition that does not hold (empty when optimal)."""
-        values = {
-            "primal": self.primal_residual,
-            "dual": self.dual_residual,
-            "dual_sign": self.dual_sign,
-            "complementarity": self.complementarity,
-            "gap": self.duality_gap,
-        }
+        values = self._values()
         return [
             f"{name} residual {values[name]:.3g} > {bound:.3g}"
             for name, bound in self.bounds.items()
@@ -173,6 +193,26 @@ class Certificate:
     def optimal(self) -> bool:
         """True when every KKT condition holds within its tolerance."""
         return not self.failures()
+
+    def holds(self, tolerances: Tolerances) -> bool:
+        """True when the same residuals pass every bound of ``tolerances``."""
+        bounds = _bounds(self.scales, tolerances)
+        values = self._values()
+        return all(values[name] <= bound for name, bound in bounds.items())
+
+    @property
+    def exact(self) -> bool:
+        """True when the residuals hold at the ``exact`` profile (see :data:`PROFILES`)."""
+        return self.holds(PROFILES["exact"])
+
+    def _values(self) -> dict[str, float]:
+        return {
+            "primal": self.primal_residual,
+            "dual": self.dual_residual,
+            "dual_sign": self.dual_sign,
+            "complementarity": self.complementarity,
+            "gap": self.duality_gap,
+        }
 
     @property
     def active(self) -> NDArray[np.bool_]:
@@ -243,14 +283,13 @@ def certificate_from_residuals(
     """
     (slack, primal, dual, dual_sign, complementarity, gap, objective, h_inf, Gx_inf, Px_inf,
      q_inf, Gty_inf, y_inf, qx_abs, eq_scale) = values  # fmt: skip
-    rel = tolerances.relative
     scale_obj = max(abs(objective), 1.0)
-    bounds = {
-        "primal": tolerances.primal + rel * max(h_inf, Gx_inf, eq_scale),
-        "dual": tolerances.dual + rel * max(Px_inf, q_inf, Gty_inf, eq_scale),
-        "dual_sign": tolerances.dual + rel * y_inf,
-        "complementarity": tolerances.gap + rel * scale_obj,
-        "gap": tolerances.gap + rel * max(scale_obj, qx_abs),
+    scales = {
+        "primal": max(h_inf, Gx_inf, eq_scale),
+        "dual": max(Px_inf, q_inf, Gty_inf, eq_scale),
+        "dual_sign": y_inf,
+        "complementarity": scale_obj,
+        "gap": max(scale_obj, qx_abs),
     }
     return Certificate(
         primal_residual=primal,
@@ -262,8 +301,21 @@ def certificate_from_residuals(
         slack=slack,
         y=y,
         tolerances=tolerances,
-        bounds=bounds,
+        bounds=_bounds(scales, tolerances),
+        scales=scales,
     )
+
+
+def _bounds(scales: dict[str, float], tolerances: Tolerances) -> dict[str, float]:
+    """Each residual's bound: its absolute floor plus ``relative`` times its data's size."""
+    floors = {
+        "primal": tolerances.primal,
+        "dual": tolerances.dual,
+        "dual_sign": tolerances.dual,
+        "complementarity": tolerances.gap,
+        "gap": tolerances.gap,
+    }
+    return {name: floors[name] + tolerances.relative * scales[name] for name in floors}
 
 
 def _residuals_numpy(

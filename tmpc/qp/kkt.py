@@ -48,6 +48,7 @@ from tmpc.errors import InvalidProblemError, SingularKKTError, WrongActiveSetErr
 from tmpc.qp.certificate import PROFILES, Tolerances
 from tmpc.qp.parametric import ParametricQP
 from tmpc.qp.program import QP
+from tmpc.qp.solution import STATUS_OPTIMAL
 
 __all__ = [
     "DEFAULT_MAX_CONDITION",
@@ -61,9 +62,6 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 #: Largest condition number of the KKT system that is trusted.
 DEFAULT_MAX_CONDITION = 1e12
-STATUS_OPTIMAL = "optimal"
-STATUS_WRONG = "wrong_active_set"
-STATUS_SINGULAR = "singular"
 
 
 @dataclass(frozen=True)
@@ -110,6 +108,12 @@ class KKTResult:
     def optimal(self) -> bool:
         """True when the active set was right (KKT conditions hold)."""
         return self.status == STATUS_OPTIMAL
+
+
+#: Statuses of a :class:`KKTResult`: ``STATUS_OPTIMAL`` (that of :mod:`tmpc.qp.solution`),
+#: a wrong active set, or a singular KKT system.
+STATUS_WRONG = "wrong_active_set"
+STATUS_SINGULAR = "singular"
 
 
 class KKTFactorization:

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import InvalidParameterError, InvalidProblemError
-from tmpc.qp.program import QP, as_matrix, check_convex, check_variables, real_array
+from tmpc.qp.program import QP, QPBase, as_matrix, check_convex, real_array
 from tmpc.qp.rows import RowMetadata
 
 __all__ = ["ParametricQP"]
@@ -28,7 +28,7 @@ FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)
-class ParametricQP:
+class ParametricQP(QPBase):
     r"""A family of QPs with fixed matrices and vectors affine in a parameter θ.
 
     .. math::
@@ -67,11 +67,8 @@ class ParametricQP:
     name: str = "qp"
 
     def __post_init__(self) -> None:
-        P = as_matrix(self.P, "P", (None, None))
+        P = self._square_hessian(self.P, "ParametricQP")
         n = P.shape[0]
-        if P.shape != (n, n):
-            raise InvalidProblemError(f"P has shape {P.shape}, expected a square (n, n) matrix")
-        check_variables(n, "ParametricQP")
         check_convex(P)
         q_theta = as_matrix(self.q_theta, "q_theta", (n, None))
         d = q_theta.shape[1]
@@ -98,25 +95,7 @@ class ParametricQP:
             )
         for name, value in values.items():
             object.__setattr__(self, name, value)
-        rows = self.rows if self.rows is not None else RowMetadata.generic(G)
-        if rows.m != m:
-            raise InvalidProblemError(f"rows describe {rows.m} rows but G has {m}")
-        object.__setattr__(self, "rows", rows.with_structure(G))
-
-    @property
-    def n(self) -> int:
-        """Number of decision variables."""
-        return self.P.shape[0]
-
-    @property
-    def m(self) -> int:
-        """Number of one-sided inequality rows."""
-        return self.G.shape[0]
-
-    @property
-    def p(self) -> int:
-        """Number of equality rows."""
-        return 0 if self.A is None else self.A.shape[0]
+        object.__setattr__(self, "rows", self._structured_rows(self.rows, G))
 
     @property
     def n_params(self) -> int:

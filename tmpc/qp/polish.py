@@ -30,13 +30,28 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dtrtrs
 
-from tmpc.qp.certificate import Certificate, Tolerances, certify
+from tmpc.qp.certificate import PROFILES, Certificate, Tolerances, certify
 from tmpc.qp.program import QP
 
 if TYPE_CHECKING:
     from tmpc.qp.solution import Solution
 
-__all__ = ["CholeskyKKT", "ambiguous_rows", "kkt_point", "polish", "polish_working_set"]
+__all__ = [
+    "CholeskyKKT",
+    "ambiguous_rows",
+    "exact_vertex",
+    "kkt_point",
+    "polish",
+    "polish_working_set",
+    "vertex_candidates",
+]
+
+#: Slack (relative to ``1 + |h_i|``) under which a row counts as tight when guessing the
+#: active set of an ε-optimal answer, and the looser one of the last candidate.
+TIGHT_SLACK = 1e-6
+LOOSE_SLACK = 1e-4
+#: Dual (relative to ``max(1, |y|)``) above which a row counts as priced.
+PRICED_DUAL = 1e-6
 
 
 def ambiguous_rows(certificate: Certificate) -> NDArray[np.bool_]:
@@ -158,6 +173,57 @@ def _upper_solve(U: NDArray[np.floating], b: NDArray[np.floating]) -> NDArray[np
     if info:
         raise np.linalg.LinAlgError(f"singular triangular factor (dtrtrs info {info})")
     return np.asarray(x, dtype=np.float64)
+
+
+def vertex_candidates(
+    qp: QP, x: NDArray[np.float64], y: NDArray[np.float64] | None
+) -> list[NDArray[np.bool_]]:
+    """Guesses of the active set of an answer ``(x, y)``, most likely first, without repeats.
+
+    1. tight rows (slack ≤ 1e-6 (1 + |h_i|)) and priced rows (y_i > 1e-6 max(1, |y|));
+    2. priced rows alone (an interior-point answer's slacks on active rows can be large);
+    3. tight rows alone (its duals can be spread over weakly active rows);
+    4. loosely tight rows (slack ≤ 1e-4 (1 + |h_i|)) and priced rows.
+    """
+    slack = qp.h - qp.G @ x
+    scale = 1.0 + np.abs(qp.h)
+    tight = slack <= TIGHT_SLACK * scale
+    if y is None:
+        priced = np.zeros(qp.m, dtype=bool)
+    else:
+        priced = y > PRICED_DUAL * max(1.0, float(np.max(np.abs(y), initial=0.0)))
+    guesses = [tight | priced, priced, tight, (slack <= LOOSE_SLACK * scale) | priced]
+    unique: list[NDArray[np.bool_]] = []
+    for guess in guesses:
+        if not any(np.array_equal(guess, seen) for seen in unique):
+            unique.append(guess)
+    return unique
+
+
+def exact_vertex(
+    qp: QP,
+    x: NDArray[np.float64],
+    y: NDArray[np.float64] | None,
+    *,
+    kkt: CholeskyKKT | None = None,
+    max_iterations: int = 10,
+) -> (
+    tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None, Certificate] | None
+):
+    """The exact optimum behind an answer ``(x, y)``: the first candidate set that certifies.
+
+    Each of :func:`vertex_candidates` is corrected by :func:`polish_working_set`
+    until its KKT point holds at the ``exact`` profile (:data:`PROFILES`). The
+    returned point solves the KKT system of its active set to rounding, so it is
+    the optimum itself, not a point near it; ``None`` when no candidate certifies
+    (then only an exact active-set solve can answer).
+    """
+    exact = PROFILES["exact"]
+    for working in vertex_candidates(qp, x, y):
+        found = polish_working_set(qp, working, exact, max_iterations, kkt)
+        if found is not None:
+            return found
+    return None
 
 
 def polish_working_set(

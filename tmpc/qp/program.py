@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from tmpc.errors import InvalidProblemError, NonConvexError, TmpcError
 from tmpc.qp.rows import RowMetadata
 
-__all__ = ["QP", "as_matrix", "check_convex", "check_variables", "real_array"]
+__all__ = ["QP", "QPBase", "as_matrix", "check_convex", "check_variables", "real_array"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -111,8 +111,53 @@ def as_matrix(value: ArrayLike | None, name: str, shape: tuple[int | None, ...])
     return array
 
 
+class QPBase:
+    """What :class:`QP` and :class:`~tmpc.qp.parametric.ParametricQP` share.
+
+    The fixed matrices ``P``, ``G`` and ``A``, the sizes they give, and the
+    checks of ``P`` and of the row metadata that both constructors run.
+    """
+
+    P: FloatArray
+    G: FloatArray
+    A: FloatArray | None
+
+    @property
+    def n(self) -> int:
+        """Number of decision variables."""
+        return self.P.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of one-sided inequality rows."""
+        return self.G.shape[0]
+
+    @property
+    def p(self) -> int:
+        """Number of equality rows."""
+        return 0 if self.A is None else self.A.shape[0]
+
+    @staticmethod
+    def _square_hessian(value: ArrayLike, what: str) -> FloatArray:
+        """``value`` as a copied square float array with ``n >= 1``, or InvalidProblemError."""
+        P = as_matrix(value, "P", (None, None))
+        n = P.shape[0]
+        if P.shape != (n, n):
+            raise InvalidProblemError(f"P has shape {P.shape}, expected a square (n, n) matrix")
+        check_variables(n, what)
+        return P
+
+    @staticmethod
+    def _structured_rows(rows: RowMetadata | None, G: FloatArray) -> RowMetadata:
+        """The metadata of ``G``'s rows (generic names when ``None``), with their pairs."""
+        rows = rows if rows is not None else RowMetadata.generic(G)
+        if rows.m != G.shape[0]:
+            raise InvalidProblemError(f"rows describe {rows.m} rows but G has {G.shape[0]}")
+        return rows.with_structure(G)
+
+
 @dataclass(frozen=True, eq=False)
-class QP:
+class QP(QPBase):
     r"""A convex QP :math:`\min \tfrac12 z^\top P z + q^\top z` s.t. ``G z <= h``, ``A z = b``.
 
     Parameters
@@ -143,11 +188,8 @@ class QP:
     check_convexity: bool = field(default=True, repr=False)
 
     def __post_init__(self) -> None:
-        P = as_matrix(self.P, "P", (None, None))
+        P = self._square_hessian(self.P, "QP")
         n = P.shape[0]
-        if P.shape != (n, n):
-            raise InvalidProblemError(f"P has shape {P.shape}, expected a square (n, n) matrix")
-        check_variables(n)
         q = as_matrix(self.q, "q", (n,))
         G = as_matrix(np.zeros((0, n)) if self.G is None else self.G, "G", (None, n))
         h = as_matrix(np.zeros(0) if self.h is None else self.h, "h", (G.shape[0],))
@@ -161,10 +203,7 @@ class QP:
                 A = b = None
         if self.check_convexity:
             check_convex(P)
-        rows = self.rows if self.rows is not None else RowMetadata.generic(G)
-        if rows.m != G.shape[0]:
-            raise InvalidProblemError(f"rows describe {rows.m} rows but G has {G.shape[0]}")
-        rows = rows.with_structure(G)
+        rows = self._structured_rows(self.rows, G)
         for name, value in (("P", P), ("q", q), ("G", G), ("h", h), ("A", A), ("b", b)):
             object.__setattr__(self, name, value)
         object.__setattr__(self, "rows", rows)
@@ -187,21 +226,6 @@ class QP:
         object.__setattr__(qp, "rows", rows)
         object.__setattr__(qp, "check_convexity", False)
         return qp
-
-    @property
-    def n(self) -> int:
-        """Number of decision variables."""
-        return self.P.shape[0]
-
-    @property
-    def m(self) -> int:
-        """Number of one-sided inequality rows."""
-        return self.G.shape[0]
-
-    @property
-    def p(self) -> int:
-        """Number of equality rows."""
-        return 0 if self.A is None else self.A.shape[0]
 
     def objective(self, x: ArrayLike) -> float:
         """Value of ``½ xᵀPx + qᵀx``."""

@@ -111,6 +111,10 @@ class Solution:
         The backend's own status code or message, for diagnostics.
     certificate:
         Filled by :func:`tmpc.solvers.solve` when it certifies the answer.
+    exact_time:
+        Seconds :func:`tmpc.solvers.solve` spent making an ε-optimal answer exact
+        (the vertex of its active set, or an exact re-solve); not in :attr:`total_time`,
+        which is the backend's own time.
     """
 
     x: NDArray[np.float64] | None
@@ -124,6 +128,7 @@ class Solution:
     warm_start_used: bool = False
     raw_status: Any = None
     certificate: Certificate | None = field(default=None, repr=False)
+    exact_time: float = 0.0
 
     @property
     def total_time(self) -> float:

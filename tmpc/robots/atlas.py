@@ -57,7 +57,7 @@ from tmpc.config import DATA_DIR_ENV, data_dir
 from tmpc.errors import ConfigError, DataNotFoundError, InvalidParameterError
 from tmpc.qp.parametric import ParametricQP
 from tmpc.qp.rows import RowMetadata
-from tmpc.robots.base import ParameterLayout, Robot, check_count, check_seed
+from tmpc.robots.base import ParameterLayout, Robot, sampler_rng
 
 if TYPE_CHECKING:
     from tmpc.robots.atlas_dynamics import AtlasModel
@@ -322,12 +322,8 @@ class Atlas(Robot):
 
     def initial_states(self, n: int, seed: int) -> FloatArray:
         """``(n, 58)`` states ``x_ref + δx`` with δx from the config's uniform ranges."""
-        check_count(n)
-        check_seed(seed)
-        return self.export.x_ref + self._perturbations(n, np.random.default_rng(seed))
+        return self.export.x_ref + self._perturbations(n, sampler_rng(n, seed))
 
     def sample(self, n: int, seed: int) -> FloatArray:
         """``(n, 58)`` θ = δx, uniform per joint in the config's ranges."""
-        check_count(n)
-        check_seed(seed)
-        return self._perturbations(n, np.random.default_rng(seed))
+        return self._perturbations(n, sampler_rng(n, seed))

@@ -21,7 +21,15 @@ from numpy.typing import ArrayLike, NDArray
 from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.qp.parametric import ParametricQP
 
-__all__ = ["ClosedLoop", "Controller", "ParameterLayout", "Robot", "check_count", "check_seed"]
+__all__ = [
+    "ClosedLoop",
+    "Controller",
+    "ParameterLayout",
+    "Robot",
+    "check_count",
+    "check_seed",
+    "sampler_rng",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -48,6 +56,16 @@ def check_seed(seed: object) -> None:
             f"seed must be an integer >= 0, got {type(seed).__name__} {seed!r}; "
             "pass e.g. seed=0 (the same seed gives the same samples)"
         )
+
+
+def sampler_rng(n: int, seed: int) -> np.random.Generator:
+    """The generator a sampler draws ``n`` samples from: ``numpy.random.default_rng(seed)``.
+
+    ``n`` and ``seed`` are checked first (:func:`check_count`, :func:`check_seed`).
+    """
+    check_count(n)
+    check_seed(seed)
+    return np.random.default_rng(seed)
 
 
 @dataclass(frozen=True)
@@ -139,8 +157,8 @@ class Robot(ABC):
     def sample(self, n: int, seed: int) -> FloatArray:
         """``(n, d)`` parameters drawn from the documented default distribution.
 
-        ``n`` is a positive integer and ``seed`` an integer >= 0 (see
-        :func:`check_count` and :func:`check_seed`, which implementations call).
+        ``n`` is a positive integer and ``seed`` an integer >= 0 (implementations
+        draw from :func:`sampler_rng`, which checks both).
         """
 
     @abstractmethod

@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.mpc.linear_mpc import LinearMPC
 from tmpc.mpc.lqr import lqr
-from tmpc.robots.base import ParameterLayout, Robot, check_count, check_seed
+from tmpc.robots.base import ParameterLayout, Robot, sampler_rng
 from tmpc.robots.rigid import (
     attitude_jacobian,
     complex_step_jacobian,
@@ -324,15 +324,11 @@ class Crazyflie(Robot):
 
     def initial_states(self, n: int, seed: int) -> FloatArray:
         """``(n, 13)`` states around the origin hover (the config's sampler ranges)."""
-        check_count(n)
-        check_seed(seed)
-        return self._random_states(n, np.random.default_rng(seed), np.zeros(3))
+        return self._random_states(n, sampler_rng(n, seed), np.zeros(3))
 
     def sample(self, n: int, seed: int) -> FloatArray:
         """``(n, 15)`` θ: target uniform in the target box, state around it (config ranges)."""
-        check_count(n)
-        check_seed(seed)
-        rng = np.random.default_rng(seed)
+        rng = sampler_rng(n, seed)
         targets = rng.uniform(-1, 1, (n, 3)) * self.config.target_position_range
         states = self._random_states(n, rng, targets)
         return np.array([self.theta(s, t) for s, t in zip(states, targets, strict=True)])

@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import ConfigError
 from tmpc.mpc.linear_mpc import LinearMPC
-from tmpc.robots.base import ParameterLayout, Robot, check_count, check_seed
+from tmpc.robots.base import ParameterLayout, Robot, sampler_rng
 
 __all__ = ["LinearRobot", "LinearRobotConfig"]
 
@@ -125,14 +125,10 @@ class LinearRobot(Robot):
         return self.config.sampling_period
 
     def initial_states(self, n: int, seed: int) -> FloatArray:
-        check_count(n)
-        check_seed(seed)
-        return np.random.default_rng(seed).uniform(self._low, self._high, (n, self.mpc.nx))
+        return sampler_rng(n, seed).uniform(self._low, self._high, (n, self.mpc.nx))
 
     def sample(self, n: int, seed: int) -> FloatArray:
-        check_count(n)
-        check_seed(seed)
-        rng = np.random.default_rng(seed)
+        rng = sampler_rng(n, seed)
         x0 = rng.uniform(self._low, self._high, (n, self.mpc.nx))
         if self._target is None:
             return x0

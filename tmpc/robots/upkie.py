@@ -53,7 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.mpc.linear_mpc import LinearMPC
-from tmpc.robots.base import ParameterLayout, Robot, check_count, check_seed
+from tmpc.robots.base import ParameterLayout, Robot, sampler_rng
 from tmpc.robots.rigid import rk4
 
 __all__ = ["GRAVITY", "Upkie", "UpkieConfig", "whlipbal_config"]
@@ -272,15 +272,11 @@ class Upkie(Robot):
 
     def initial_states(self, n: int, seed: int) -> FloatArray:
         """``(n, 4)`` states drawn from the config's uniform ranges."""
-        check_count(n)
-        check_seed(seed)
-        return self._states(n, np.random.default_rng(seed))
+        return self._states(n, sampler_rng(n, seed))
 
     def sample(self, n: int, seed: int) -> FloatArray:
         """``(n, 5)`` θ: states and target velocities uniform in the config's ranges."""
-        check_count(n)
-        check_seed(seed)
-        rng = np.random.default_rng(seed)
+        rng = sampler_rng(n, seed)
         states = self._states(n, rng)
         targets = rng.uniform(-1.0, 1.0, (n, 1)) * self.config.target_velocity_range
         return np.hstack([states, targets])

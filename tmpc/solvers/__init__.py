@@ -7,14 +7,22 @@
 ``solve`` validates the warm start, calls the adapter, then checks the KKT
 conditions of the answer with :func:`tmpc.qp.certificate.certify` at the solver's
 tolerance (:attr:`SolverAdapter.certify_tolerances`). A status flag alone is never
-trusted. What each backend can do (warm starts, exactness, persistent workspace,
-known conformance exceptions) is stated as class attributes of its adapter,
+trusted. **An answer returned as optimal is exact**: one whose residuals do not
+hold at the ``exact`` profile (an interior-point or ADMM answer, or an active-set
+answer that stopped short) is replaced by the vertex of its active set
+(:func:`tmpc.qp.polish.exact_vertex`), or else re-solved by DAQP, an exact
+active-set method; when neither certifies it is returned ``"uncertified"``, with
+the reason in ``raw_status``, never as optimal.
+
+What each backend can do (warm starts, exactness, persistent workspace, known
+conformance exceptions) is stated as class attributes of its adapter,
 documented on :class:`SolverAdapter`.
 """
 
 from __future__ import annotations
 
 import importlib
+import time
 from typing import Any
 
 from tmpc.errors import (
@@ -23,7 +31,8 @@ from tmpc.errors import (
     TmpcError,
     UnboundedProblemError,
 )
-from tmpc.qp.certificate import Tolerances, certify, resolve_tolerances
+from tmpc.qp.certificate import PROFILES, Tolerances, certify, resolve_tolerances
+from tmpc.qp.polish import exact_vertex, vertex_candidates
 from tmpc.qp.program import QP
 from tmpc.qp.solution import (
     STATUS_FAILED,
@@ -54,6 +63,9 @@ __all__ = [
 SOLVERS: tuple[str, ...] = ("cvxopt", "daqp", "ecos", "highs", "piqp", "proxqp", "qpoases")
 #: Further backends, installed by the ``extras`` extra.
 EXTRA_SOLVERS: tuple[str, ...] = ("osqp", "clarabel", "quadprog")
+#: The exact active-set method (a dependency of tmpc) that re-solves an answer no
+#: vertex of whose active set certifies.
+EXACT_FALLBACK = "daqp"
 
 # Derived from the adapter classes on first use (module ``__getattr__`` below),
 # so that importing tmpc.solvers does not import every adapter module.
@@ -166,7 +178,9 @@ def solve(
             None, None, None, STATUS_FAILED, solver, raw_status=f"{type(error).__name__}: {error}"
         )
     if solution.status == STATUS_OPTIMAL and solution.x is not None:
-        _certify(solution, qp, adapter.certify_tolerances if tolerances is None else tolerances)
+        tolerances = adapter.certify_tolerances if tolerances is None else tolerances
+        _certify(solution, qp, tolerances)
+        _make_exact(solution, qp, tolerances, adapter.exact_vertex)
     if check:
         raise_for_status(solution, qp)
     return solution
@@ -183,6 +197,60 @@ def _certify(solution: Solution, qp: QP, tolerances: Tolerances | str) -> None:
     else:
         if not solution.certificate.optimal:
             solution.status = STATUS_UNCERTIFIED
+
+
+def _make_exact(solution: Solution, qp: QP, tolerances: Tolerances, vertex: bool) -> None:
+    """Replace a certified answer that is not exact by the exact optimum, or mark it uncertified.
+
+    Only the answer of an exact active-set method (``vertex``, the adapter's
+    ``exact_vertex``) that holds at the ``exact`` profile is kept as it is: small
+    residuals alone do not make an interior-point answer exact on an
+    ill-conditioned P (a stationarity residual r leaves |z - z*| up to r / λ_min(P)).
+    An answer that failed certification but holds at the ``low`` profile is
+    ε-optimal too, and gets the same treatment; one that fails
+    even ``low`` stays ``"uncertified"``: the backend failed, and the caller
+    chooses the fallback.
+    """
+    assert solution.x is not None
+    certificate = solution.certificate
+    if certificate is None:  # the answer held NaN: nothing to start from
+        return
+    certified = solution.status == STATUS_OPTIMAL
+    if not certified and not certificate.holds(PROFILES["low"]):
+        return
+    if certified and vertex and certificate.exact:
+        return
+    start = time.perf_counter()
+    found = exact_vertex(qp, solution.x, solution.y)
+    how = "the exact vertex of its active set"
+    if found is None and solution.solver != EXACT_FALLBACK:
+        found = _exact_resolve(qp, solution)
+        how = f"re-solved exactly by {EXACT_FALLBACK}"
+    solution.exact_time = time.perf_counter() - start
+    if found is None:
+        solution.status = STATUS_UNCERTIFIED
+        solution.raw_status = (
+            f"{solution.raw_status}; not exact: no vertex of its active set holds at the "
+            f"exact profile and {EXACT_FALLBACK} did not certify either"
+        )
+        return
+    solution.x, solution.y, solution.y_eq, _ = found
+    solution.certificate = certify(qp, solution.x, solution.y, tolerances, y_eq=solution.y_eq)
+    solution.status = STATUS_OPTIMAL if solution.certificate.optimal else STATUS_UNCERTIFIED
+    solution.raw_status = f"{solution.raw_status}; {how}"
+
+
+def _exact_resolve(qp: QP, solution: Solution) -> tuple[Any, Any, Any, Any] | None:
+    """DAQP's answer, started from the answer's tight rows, when it is exact; else ``None``."""
+    assert solution.x is not None
+    working = vertex_candidates(qp, solution.x, solution.y)[0]
+    try:
+        exact = solve(qp, EXACT_FALLBACK, WarmStart(active=working), check=False)
+    except TmpcError:  # DAQP itself unavailable or refusing the problem
+        return None
+    if exact.status != STATUS_OPTIMAL or exact.certificate is None or not exact.certificate.exact:
+        return None
+    return exact.x, exact.y, exact.y_eq, exact.certificate
 
 
 def raise_for_status(solution: Solution, qp: QP) -> None:

@@ -2,9 +2,10 @@
 
 An adapter is one file per backend (``tmpc/solvers/<name>_.py``) holding a
 subclass of :class:`SolverAdapter` registered with :func:`register`. The
-subclass states what the backend can do as class attributes and writes one
-hook, :meth:`SolverAdapter._call`: turn a :class:`~tmpc.qp.program.QP` into
-the backend's data, call it, and return a :class:`RawAnswer` with the duals in
+subclass states what the backend can do as class keywords that become class
+attributes (``class OsqpAdapter(SolverAdapter, name="osqp", consumes=("x", "y"))``)
+and writes one hook, :meth:`SolverAdapter._call`: turn a :class:`~tmpc.qp.program.QP`
+into the backend's data, call it, and return a :class:`RawAnswer` with the duals in
 tmpc's convention (``y >= 0`` for the rows ``G z <= h`` in row order).
 
 :meth:`SolverAdapter.solve` does the rest, the same for every backend: it
@@ -22,12 +23,12 @@ from abc import ABC, abstractmethod
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.errors import InfeasibleProblemError, SolverNotAvailableError
+from tmpc.errors import ConfigError, InfeasibleProblemError, SolverNotAvailableError
 from tmpc.qp.certificate import PROFILES, Tolerances
 from tmpc.qp.program import QP
 from tmpc.qp.solution import (
@@ -46,6 +47,7 @@ __all__ = [
     "Settings",
     "SolverAdapter",
     "Timer",
+    "Workspace",
     "get_adapter",
     "register",
     "registered",
@@ -142,19 +144,38 @@ class Timer:
         self.solve = _Phase()
 
 
+class Workspace(Protocol):
+    """What :meth:`SolverAdapter.sequence` returns: raw solves of QPs sharing P, G and A."""
+
+    def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution: ...
+
+
+#: The extra an optional backend is installed with, added to its default install hint.
+EXTRAS_HINT = " (or pip install 'tmpc[extras]')"
+#: The class attribute that says whether a backend consumes each field of a WarmStart.
+WARM_START_FLAGS = {"x": "uses_primal_start", "y": "uses_dual_start", "active": "uses_working_set"}
+
+
 class SolverAdapter(ABC):
     """One backend behind the common :func:`tmpc.solvers.solve` call.
+
+    A subclass gives these as class keywords (:meth:`__init_subclass__`).
 
     Class attributes
     ----------------
     name:
         The solver's name in :data:`tmpc.solvers.SOLVERS`.
     module:
-        The Python module it needs (checked by :meth:`available`).
+        The Python module it needs (checked by :meth:`available`); ``name``
+        unless given.
     install_hint:
-        What to run when the module is missing.
+        What to run when the module is missing; ``pip install <module>`` unless
+        given (followed by :data:`EXTRAS_HINT` for a subclass declared with
+        ``in_extras=True``).
     uses_primal_start, uses_dual_start, uses_working_set:
-        Which parts of a :class:`WarmStart` the backend consumes.
+        Which parts of a :class:`WarmStart` the backend consumes (``x``, ``y``,
+        ``active``); the class keyword ``consumes=("x", "active")`` sets all
+        three (:data:`WARM_START_FLAGS`).
     exact_vertex:
         True for exact active-set methods: an optimal answer is the vertex of
         its active set to rounding, so it is never polished.
@@ -162,9 +183,9 @@ class SolverAdapter(ABC):
         True when answers from the persistent workspace are exact too (DAQP's
         are; qpOASES' hot starts can end 1e-4 off the vertex while certified).
     persistent_workspace:
-        True when the adapter has ``sequence(settings)``, a workspace that
+        True when the adapter has a :meth:`sequence`, a workspace that
         solves a stream of QPs with the same matrices, each started from the
-        previous answer (only such adapters define ``sequence``).
+        previous answer (only such adapters override ``sequence``).
     detects_infeasibility:
         True when the backend itself reports infeasible and unbounded QPs.
         Otherwise a ``"failed"`` or ``"max_iter"`` answer is diagnosed by two
@@ -201,6 +222,38 @@ class SolverAdapter(ABC):
     certify_tolerances: ClassVar[Tolerances] = PROFILES["default"]
     conformance_exceptions: ClassVar[dict[str, str]] = {}
     default_settings: ClassVar[dict[str, Any]] = {}
+
+    def __init_subclass__(
+        cls,
+        *,
+        consumes: Iterable[str] | None = None,
+        in_extras: bool = False,
+        **attributes: Any,
+    ) -> None:
+        """Set the class attributes given as class keywords (others raise ConfigError).
+
+        ``consumes`` sets the ``uses_*`` flags; ``in_extras`` marks a backend
+        of tmpc's ``extras`` extra (its default :attr:`install_hint` says so).
+        """
+        super().__init_subclass__()
+        known = SolverAdapter.__annotations__
+        unknown = sorted(set(attributes) - set(known))
+        if consumes is not None:
+            consumed = set(consumes)
+            unknown += sorted(f"consumes={field!r}" for field in consumed - set(WARM_START_FLAGS))
+            attributes.update({flag: f in consumed for f, flag in WARM_START_FLAGS.items()})
+        if unknown:
+            raise ConfigError(
+                f"{cls.__name__}: unknown class keyword(s) {', '.join(unknown)}; a SolverAdapter "
+                f"takes consumes (a subset of {', '.join(WARM_START_FLAGS)}), in_extras and its "
+                f"class attributes {', '.join(known)}"
+            )
+        for key, value in attributes.items():
+            setattr(cls, key, value)
+        if hasattr(cls, "name") and not hasattr(cls, "module"):
+            cls.module = cls.name
+        if hasattr(cls, "module") and not hasattr(cls, "install_hint"):
+            cls.install_hint = f"pip install {cls.module}" + (EXTRAS_HINT if in_extras else "")
 
     @classmethod
     def available(cls) -> bool:
@@ -284,6 +337,18 @@ class SolverAdapter(ABC):
             raw_status=raw.raw_status,
         )
         return solution if cls.detects_infeasibility else diagnosed(solution, qp)
+
+    def sequence(self, settings: Settings | None = None) -> Workspace:
+        """A persistent workspace for QPs sharing ``P``, ``G`` and ``A``, with ``settings``.
+
+        Only adapters with :attr:`persistent_workspace` override this; the
+        others raise :class:`~tmpc.errors.SolverNotAvailableError`.
+        """
+        raise SolverNotAvailableError(
+            f"solver {self.name!r} has no persistent workspace (persistent_workspace is "
+            "false): solve each QP with tmpc.solvers.solve, or use a backend that has one "
+            "(daqp, qpoases)"
+        )
 
 
 _REGISTRY: dict[str, type[SolverAdapter]] = {}

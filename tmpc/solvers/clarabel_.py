@@ -19,7 +19,7 @@ certification.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -54,20 +54,15 @@ def _cone_data(clarabel: Any, qp: QP) -> tuple[sp.csc_matrix, np.ndarray, list[A
 
 
 @register
-class ClarabelAdapter(SolverAdapter):
-    """Clarabel with a zero cone (equalities) and an orthant (``G z <= h``), silent."""
-
-    name = "clarabel"
-    module = "clarabel"
-    install_hint = "pip install clarabel (or pip install 'tmpc[extras]')"
+class ClarabelAdapter(
+    SolverAdapter,
+    name="clarabel",
+    in_extras=True,
     # Clarabel's defaults (tol_gap_abs = tol_gap_rel = tol_feas = 1e-8)
     # certify at the default profile; spelled out to be explicit.
-    default_settings: ClassVar[dict[str, Any]] = {
-        "tol_gap_abs": 1e-8,
-        "tol_gap_rel": 1e-8,
-        "tol_feas": 1e-8,
-        "max_iter": 200,
-    }
+    default_settings={"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8, "max_iter": 200},
+):
+    """Clarabel with a zero cone (equalities) and an orthant (``G z <= h``), silent."""
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """Clarabel's ``DefaultSolver`` on the cone data; its ``z`` holds both duals."""

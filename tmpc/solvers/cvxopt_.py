@@ -26,7 +26,7 @@ it is; that time is included in ``solve_time``.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
@@ -55,22 +55,15 @@ def _initial_values(qp: QP, warm_start: WarmStart | None, matrix: Any) -> dict[s
 
 
 @register
-class CvxoptAdapter(SolverAdapter):
-    """CVXOPT's ``solvers.qp`` with dense matrices, silent."""
-
-    name = "cvxopt"
-    module = "cvxopt"
-    install_hint = "pip install cvxopt"
-    uses_primal_start = True
-    uses_dual_start = True
+class CvxoptAdapter(
+    SolverAdapter,
+    name="cvxopt",
+    consumes=("x", "y"),
     # CVXOPT's defaults are abstol 1e-7, reltol 1e-6, feastol 1e-7; one decade
     # tighter certifies every conformance problem at the default profile.
-    default_settings: ClassVar[dict[str, Any]] = {
-        "abstol": 1e-8,
-        "reltol": 1e-8,
-        "feastol": 1e-8,
-        "maxiters": 100,
-    }
+    default_settings={"abstol": 1e-8, "reltol": 1e-8, "feastol": 1e-8, "maxiters": 100},
+):
+    """CVXOPT's ``solvers.qp`` with dense matrices, silent."""
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """``solvers.qp`` (``coneqp``) on dense data; a warm start that fails is retried cold."""

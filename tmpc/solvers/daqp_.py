@@ -16,7 +16,7 @@ upper active, ``< 0`` lower active) and are mapped to one ``y >= 0`` per row.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -121,18 +121,17 @@ class DaqpData:
 
 
 @register
-class DaqpAdapter(SolverAdapter):
+class DaqpAdapter(
+    SolverAdapter,
+    name="daqp",
+    consumes=("active",),
+    exact_vertex=True,
+    exact_hot=True,
+    persistent_workspace=True,
+    detects_infeasibility=True,
+    default_settings={"primal_tol": 1e-9, "dual_tol": 1e-12},
+):
     """DAQP through its own Python API (``daqp.solve``)."""
-
-    name = "daqp"
-    module = "daqp"
-    install_hint = "pip install daqp"
-    uses_working_set = True
-    exact_vertex = True
-    exact_hot = True
-    persistent_workspace = True
-    detects_infeasibility = True
-    default_settings: ClassVar[dict[str, Any]] = {"primal_tol": 1e-9, "dual_tol": 1e-12}
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """``daqp.solve``; a working-set guess DAQP rejects (exit flag -6) is retried cold."""

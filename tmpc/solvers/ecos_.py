@@ -39,7 +39,7 @@ ECOS has no warm start at all (the Python ``ecos.solve`` takes none):
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -118,21 +118,15 @@ def socp_data(
 
 
 @register
-class EcosAdapter(SolverAdapter):
-    """ECOS on tmpc's second-order-cone form of the QP."""
-
-    name = "ecos"
-    module = "ecos"
-    install_hint = "pip install ecos"
+class EcosAdapter(
+    SolverAdapter,
+    name="ecos",
     # ECOS's defaults (1e-8) leave the tiny fixtures' stationarity at ~1e-5
     # in the norm form; 1e-10 certifies them and the 62 conformance problems
     # (median 13 iterations against 11.5).
-    default_settings: ClassVar[dict[str, Any]] = {
-        "feastol": 1e-10,
-        "abstol": 1e-10,
-        "reltol": 1e-10,
-        "max_iters": 100,
-    }
+    default_settings={"feastol": 1e-10, "abstol": 1e-10, "reltol": 1e-10, "max_iters": 100},
+):
+    """ECOS on tmpc's second-order-cone form of the QP."""
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """``ecos.solve`` on the SOCP of :func:`socp_data`; norm-form duals rescaled by ``s*``."""

@@ -35,7 +35,7 @@ misses at the default profile.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -161,21 +161,18 @@ def _answer(highs: Any, qp: QP, form: TwoSidedForm, status: str, hot: bool) -> R
 
 
 @register
-class HighsAdapter(SolverAdapter):
-    """HiGHS's QP solver through ``highspy``, silent, on the two-sided form."""
-
-    name = "highs"
-    module = "highspy"
-    install_hint = "pip install highspy"
-    uses_primal_start = True
-    uses_working_set = True
-    conformance_exceptions: ClassVar[dict[str, str]] = dict.fromkeys(
+class HighsAdapter(
+    SolverAdapter,
+    name="highs",
+    module="highspy",
+    consumes=("x", "active"),
+    conformance_exceptions=dict.fromkeys(
         ("QUADCMPC3", "QUADCMPC4"),
         "HiGHS 1.16's active-set QP solver ends with primal infeasibilities ~1e-4 on this "
         "singular-Hessian quadruped QP and reports 'Solve error' (with or without presolve, "
         "with any qp_regularization_value; with 1e-9 it cycles)",
-    )
-    default_settings: ClassVar[dict[str, Any]] = {
+    ),
+    default_settings={
         "form": "two_sided",
         "qp_regularization_value": 0.0,
         "primal_feasibility_tolerance": 1e-9,
@@ -183,7 +180,9 @@ class HighsAdapter(SolverAdapter):
         # a guard: on a singular Hessian HiGHS can cycle (seen on QUADCMPC with a
         # 1e-9 regularisation); qpbenchmark's MPC problems need < 600 iterations
         "qp_iteration_limit": 10_000,
-    }
+    },
+):
+    """HiGHS's QP solver through ``highspy``, silent, on the two-sided form."""
 
     def __init__(self) -> None:
         import highspy

@@ -31,7 +31,7 @@ C-level stdout silenced.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -71,15 +71,12 @@ def _warm_start(solver: Any, qp: QP, form: TwoSidedForm, warm_start: WarmStart |
 
 
 @register
-class OsqpAdapter(SolverAdapter):
-    """OSQP with polishing, silent, on the two-sided form."""
-
-    name = "osqp"
-    module = "osqp"
-    install_hint = "pip install osqp (or pip install 'tmpc[extras]')"
-    uses_primal_start = True
-    uses_dual_start = True
-    default_settings: ClassVar[dict[str, Any]] = {
+class OsqpAdapter(
+    SolverAdapter,
+    name="osqp",
+    in_extras=True,
+    consumes=("x", "y"),
+    default_settings={
         "form": "two_sided",
         # with polishing, 1e-5 certifies all 62 conformance problems (x to 1e-10
         # of DAQP's); 1e-7 gives the same answers with up to 10x the iterations
@@ -89,7 +86,9 @@ class OsqpAdapter(SolverAdapter):
         "polish_refine_iter": 10,
         "max_iter": 10_000,
         "refine_eps": 1e-8,
-    }
+    },
+):
+    """OSQP with polishing, silent, on the two-sided form."""
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """OSQP on the rows and equalities; ADMM refined when there was nothing to polish."""

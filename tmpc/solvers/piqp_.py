@@ -23,7 +23,7 @@ qpsolvers likewise drops ``initvals`` for PIQP.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -59,21 +59,20 @@ def _data(qp: QP, form: TwoSidedForm, sparse: bool) -> dict[str, Any]:
 
 
 @register
-class PiqpAdapter(SolverAdapter):
-    """PIQP's dense or sparse solver on the two-sided form, silent."""
-
-    name = "piqp"
-    module = "piqp"
-    install_hint = "pip install piqp"
+class PiqpAdapter(
+    SolverAdapter,
+    name="piqp",
     # PIQP's defaults (eps_abs 1e-8, eps_rel 1e-9, duality-gap check on)
     # certify at the default profile; spelled out to be explicit.
-    default_settings: ClassVar[dict[str, Any]] = {
+    default_settings={
         "form": "two_sided",
         "backend": "auto",
         "eps_abs": 1e-8,
         "eps_rel": 1e-9,
         "max_iter": 250,
-    }
+    },
+):
+    """PIQP's dense or sparse solver on the two-sided form, silent."""
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """PIQP's dense or sparse solver on the rows in the ``form`` setting."""

@@ -33,7 +33,7 @@ warm-started solve that does not end optimal is retried cold. ``uses_primal_star
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -95,17 +95,14 @@ def _configure(solver: Any, options: dict[str, Any]) -> None:
 
 
 @register
-class ProxqpAdapter(SolverAdapter):
-    """ProxQP's dense backend with box constraints, silent."""
-
-    name = "proxqp"
-    module = "proxsuite"
-    install_hint = "pip install proxsuite"
-    uses_primal_start = True
-    uses_dual_start = True
+class ProxqpAdapter(
+    SolverAdapter,
+    name="proxqp",
+    module="proxsuite",
+    consumes=("x", "y"),
     # ProxQP's default eps_abs = 1e-5 is far from the default profile; 1e-9
     # with the duality-gap check certifies every conformance problem.
-    default_settings: ClassVar[dict[str, Any]] = {
+    default_settings={
         "form": "two_sided",
         "backend": "auto",
         "eps_abs": 1e-9,
@@ -115,7 +112,9 @@ class ProxqpAdapter(SolverAdapter):
         "eps_duality_gap_rel": 0.0,
         # a guard (ProxQP's default is 10 000): conformance problems need < 20
         "max_iter": 1000,
-    }
+    },
+):
+    """ProxQP's dense backend with box constraints, silent."""
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """ProxQP dense (with boxes) or sparse; a warm start that fails is retried cold."""

@@ -33,7 +33,7 @@ tests report unboundedness (``unregularised_fallback``).
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 
@@ -153,7 +153,23 @@ def solve_init(
 
 
 @register
-class QpoasesAdapter(SolverAdapter):
+class QpoasesAdapter(
+    SolverAdapter,
+    name="qpoases",
+    module=EXTENSION,
+    install_hint=INSTALL_HINT,
+    consumes=("x", "y", "active"),
+    exact_vertex=True,
+    persistent_workspace=True,
+    detects_infeasibility=True,
+    default_settings={
+        "preset": "mpc",
+        "max_wsr": None,
+        "max_cpu_time": None,
+        "use_qproblemb": True,
+        "unregularised_fallback": True,
+    },
+):
     """qpOASES through tmpc's binding: cold or warm ``init`` of a fresh ``QProblem``.
 
     For a sequence of QPs with the same matrices, :meth:`sequence` returns a
@@ -167,23 +183,6 @@ class QpoasesAdapter(SolverAdapter):
     (see the module docstring), and any qpOASES ``Options`` field by its name
     (e.g. ``terminationTolerance``).
     """
-
-    name = "qpoases"
-    module = EXTENSION
-    install_hint = INSTALL_HINT
-    uses_primal_start = True
-    uses_dual_start = True
-    uses_working_set = True
-    exact_vertex = True
-    persistent_workspace = True
-    detects_infeasibility = True
-    default_settings: ClassVar[dict[str, Any]] = {
-        "preset": "mpc",
-        "max_wsr": None,
-        "max_cpu_time": None,
-        "use_qproblemb": True,
-        "unregularised_fallback": True,
-    }
 
     @classmethod
     def available(cls) -> bool:

@@ -20,8 +20,6 @@ unbounded QP (singular ``P``) is reported as such.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
-
 import numpy as np
 
 from tmpc.qp.program import QP
@@ -35,17 +33,16 @@ _SINGULAR_P = (
 
 
 @register
-class QuadprogAdapter(SolverAdapter):
-    """quadprog's ``solve_qp`` (dense, exact active set; needs ``P`` definite)."""
-
-    name = "quadprog"
-    module = "quadprog"
-    install_hint = "pip install quadprog (or pip install 'tmpc[extras]')"
-    exact_vertex = True
-    conformance_exceptions: ClassVar[dict[str, str]] = dict.fromkeys(
+class QuadprogAdapter(
+    SolverAdapter,
+    name="quadprog",
+    in_extras=True,
+    exact_vertex=True,
+    conformance_exceptions=dict.fromkeys(
         ("QUADCMPC3", "QUADCMPC4", "flat_direction", "lp"), _SINGULAR_P
-    )
-    default_settings: ClassVar[dict[str, Any]] = {}
+    ),
+):
+    """quadprog's ``solve_qp`` (dense, exact active set; needs ``P`` definite)."""
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """``solve_qp`` on ``C = [Aᵀ, -Gᵀ]``; "constraints are inconsistent" is infeasible."""

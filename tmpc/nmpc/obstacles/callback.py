@@ -21,7 +21,7 @@ positions vector is stage-major: ``P = (p_1x, p_1y, …, p_Nx, p_Ny)``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import casadi
 import numpy as np
@@ -63,12 +63,30 @@ def stage_block_hessian(horizon: int, n_columns: int, stride: int) -> casadi.Spa
 
 
 class _EvaluatorCallback(casadi.Callback):
+    """A callback on ``evaluator`` with dense inputs and one dense output, sized per stage."""
+
+    #: Length of each input, then of the output, in multiples of the horizon N.
+    input_sizes: ClassVar[tuple[int, ...]] = (2,)
+    output_size: ClassVar[int] = 1
+
     def __init__(self, name: str, evaluator: LSEEvaluator, horizon: int) -> None:
         casadi.Callback.__init__(self)
         self.evaluator = evaluator
         self.horizon = horizon
         self._children: list[Any] = []  # keep derivative callbacks alive
         self.construct(name, {})
+
+    def get_n_in(self) -> int:
+        return len(self.input_sizes)
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int) -> casadi.Sparsity:
+        return casadi.Sparsity.dense(self.input_sizes[i] * self.horizon, 1)
+
+    def get_sparsity_out(self, i: int) -> casadi.Sparsity:
+        return casadi.Sparsity.dense(self.output_size * self.horizon, 1)
 
     def _positions(self, arg: Any) -> np.ndarray:
         return np.asarray(arg, dtype=float).reshape(self.horizon, 2)
@@ -77,17 +95,7 @@ class _EvaluatorCallback(casadi.Callback):
 class MergedGradient(_EvaluatorCallback):
     """``P (2N) -> ∇_P LSE`` nonzeros ``(2N,)``, stage-major."""
 
-    def get_n_in(self) -> int:
-        return 1
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_sparsity_in(self, i: int) -> casadi.Sparsity:
-        return casadi.Sparsity.dense(2 * self.horizon, 1)
-
-    def get_sparsity_out(self, i: int) -> casadi.Sparsity:
-        return casadi.Sparsity.dense(2 * self.horizon, 1)
+    output_size = 2
 
     def eval(self, arg: Sequence[Any]) -> list[Any]:
         return [self.evaluator.gradient(self._positions(arg[0])).ravel()]
@@ -95,18 +103,6 @@ class MergedGradient(_EvaluatorCallback):
 
 class MergedValue(_EvaluatorCallback):
     """``P (2N) -> (LSE_β(g_{1,·}), …, LSE_β(g_{N,·}))``, with a Jacobian."""
-
-    def get_n_in(self) -> int:
-        return 1
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_sparsity_in(self, i: int) -> casadi.Sparsity:
-        return casadi.Sparsity.dense(2 * self.horizon, 1)
-
-    def get_sparsity_out(self, i: int) -> casadi.Sparsity:
-        return casadi.Sparsity.dense(self.horizon, 1)
 
     def eval(self, arg: Sequence[Any]) -> list[Any]:
         return [self.evaluator.value(self._positions(arg[0]))]
@@ -130,17 +126,8 @@ class MergedValue(_EvaluatorCallback):
 class MergedHessian(_EvaluatorCallback):
     """``(P (2N), λ (N)) -> λ_k ∇²LSE_k`` nonzeros ``(4N,)`` in block order (k, j, i)."""
 
-    def get_n_in(self) -> int:
-        return 2
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_sparsity_in(self, i: int) -> casadi.Sparsity:
-        return casadi.Sparsity.dense(2 * self.horizon if i == 0 else self.horizon, 1)
-
-    def get_sparsity_out(self, i: int) -> casadi.Sparsity:
-        return casadi.Sparsity.dense(4 * self.horizon, 1)
+    input_sizes = (2, 1)
+    output_size = 4
 
     def eval(self, arg: Sequence[Any]) -> list[Any]:
         weights = np.asarray(arg[1], dtype=float).ravel()

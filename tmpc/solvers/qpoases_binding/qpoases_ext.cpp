@@ -276,6 +276,7 @@ qpOASES::Options preset(const std::string& name) {
         #field, [](const qpOASES::Options& o) { return o.field == qpOASES::BT_TRUE; },       \
         [](qpOASES::Options& o, bool v) { o.field = v ? qpOASES::BT_TRUE : qpOASES::BT_FALSE; })
 #define TMPC_OPTION(field) def_readwrite(#field, &qpOASES::Options::field)
+#define TMPC_RESULT(field) def_readonly(#field, &Result::field)
 
 PYBIND11_MODULE(_qpoases, m) {
     m.doc() = "tmpc's binding of qpOASES 3.2 (cold, warm and hot-started QProblem/QProblemB)";
@@ -338,18 +339,18 @@ PYBIND11_MODULE(_qpoases, m) {
             });
 
     py::class_<Result>(m, "Result", "Outcome of one init/hotstart call")
-        .def_readonly("x", &Result::x)
-        .def_readonly("y", &Result::y)
-        .def_readonly("working_set", &Result::working_set)
-        .def_readonly("return_value", &Result::return_value)
-        .def_readonly("message", &Result::message)
-        .def_readonly("nwsr", &Result::nwsr)
-        .def_readonly("cpu_time", &Result::cpu_time)
-        .def_readonly("objective", &Result::objective)
-        .def_readonly("solved", &Result::solved)
-        .def_readonly("infeasible", &Result::infeasible)
-        .def_readonly("unbounded", &Result::unbounded)
-        .def_readonly("regularised", &Result::regularised)
+        .TMPC_RESULT(x)
+        .TMPC_RESULT(y)
+        .TMPC_RESULT(working_set)
+        .TMPC_RESULT(return_value)
+        .TMPC_RESULT(message)
+        .TMPC_RESULT(nwsr)
+        .TMPC_RESULT(cpu_time)
+        .TMPC_RESULT(objective)
+        .TMPC_RESULT(solved)
+        .TMPC_RESULT(infeasible)
+        .TMPC_RESULT(unbounded)
+        .TMPC_RESULT(regularised)
         .def("__repr__", [](const Result& r) {
             return "Result(return_value=" + std::to_string(r.return_value) + " '" + r.message +
                    "', nwsr=" + std::to_string(r.nwsr) + ", solved=" + (r.solved ? "True" : "False") +
