@@ -15,6 +15,7 @@ generic handlers keep working.
     ├── DataNotFoundError (FileNotFoundError) reference data or dataset missing
     ├── CorruptDataError (ValueError)         dataset file truncated, altered, unreadable
     ├── CheckpointError (ValueError)          corrupt model file, other robot
+    ├── NotebookError (RuntimeError)          a notebook cell failed, or unfit outputs
     ├── SolverError (RuntimeError)
     │   ├── SolverNotAvailableError           unknown or uninstalled solver
     │   ├── SolverFailedError                 crash, no answer, uncertified answer
@@ -109,3 +110,7 @@ class SingularKKTError(KKTError):
 
 class WrongActiveSetError(KKTError):
     """The guessed active set is not optimal: some multiplier has the wrong sign."""
+
+
+class NotebookError(TmpcError, RuntimeError):
+    """A notebook failed to run, or its outputs are not fit to commit (names notebook and cell)."""

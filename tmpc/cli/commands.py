@@ -156,6 +156,11 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         "write paper/report.md from the result CSVs",
         run="run_report",
     ),
+    ("notebooks",): Command(
+        "tmpc.outputs.notebooks",
+        "NotebooksSettings",
+        "re-execute the notebooks (--execute writes their outputs, --check only runs them)",
+    ),
     ("reproduce",): Command(
         "tmpc.cli.reproduce",
         "ReproduceSettings",

@@ -3,5 +3,7 @@
 * :mod:`~tmpc.outputs.schemas` — the CSVs, run files and dataset cards figures, report and
   notebooks read;
 * :mod:`~tmpc.outputs.figures` — ``tmpc figures``;
-* :mod:`~tmpc.outputs.report` — ``tmpc report`` (``paper/report.md`` and the README headline).
+* :mod:`~tmpc.outputs.report` — ``tmpc report`` (``paper/report.md`` and the README headline);
+* :mod:`~tmpc.outputs.notebooks` — ``tmpc notebooks``: the notebooks' shared set-up and their
+  execution.
 """

@@ -60,8 +60,7 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
-#: Largest condition number of the KKT system that is trusted.
-DEFAULT_MAX_CONDITION = 1e12
+DEFAULT_MAX_CONDITION = 1e12  # the largest condition number of a KKT system that is trusted
 
 
 @dataclass(frozen=True)
@@ -110,8 +109,7 @@ class KKTResult:
         return self.status == STATUS_OPTIMAL
 
 
-#: Statuses of a :class:`KKTResult`: ``STATUS_OPTIMAL`` (that of :mod:`tmpc.qp.solution`),
-#: a wrong active set, or a singular KKT system.
+#: Statuses of a KKTResult besides STATUS_OPTIMAL: a wrong active set, a singular system.
 STATUS_WRONG = "wrong_active_set"
 STATUS_SINGULAR = "singular"
 
