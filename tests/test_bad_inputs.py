@@ -286,3 +286,13 @@ def test_kernel_tests_skip_without_reference_data(tmp_path: Path) -> None:
     assert "error" not in summary and "skipped" in summary, output
     if AVAILABLE:  # else the whole module skips for the missing kernels
         assert "reference data for qpbenchmark is missing" in output, output
+
+
+def test_transformer_mpc_load_names_an_unknown_setting(tmp_path) -> None:
+    from tmpc.control.loop import TransformerMPC
+    from tmpc.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"unknown field\(s\) foo; known fields: solver"):
+        TransformerMPC.load(tmp_path, foo=1)
+    with pytest.raises(ConfigError, match="polish must be true or false"):
+        TransformerMPC.load(tmp_path, polish="yes")

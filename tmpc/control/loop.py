@@ -165,12 +165,15 @@ class TransformerMPC:
         is rebuilt from the checkpoint's robot name and config. Π^w is loaded
         only for backends that consume a primal warm start.
         """
+        from tmpc.config import from_dict
         from tmpc.learn.deploy import load_pipeline_parts
 
+        # unknown or mistyped fields: a ConfigError naming them, before any file is read
+        settings = from_dict(PipelineConfig, {"solver": solver, **config}, where="TransformerMPC")
         # Π^w's forward pass is skipped for backends that would ignore its warm start.
-        warm_start = get_adapter(solver).uses_primal_start and config.get("use_warm_start", True)
+        warm_start = get_adapter(solver).uses_primal_start and settings.use_warm_start
         robot, predictor = load_pipeline_parts(model_dir, warm_start=warm_start)
-        return cls(robot.qp, predictor, config=PipelineConfig(solver=solver, **config), robot=robot)
+        return cls(robot.qp, predictor, config=settings, robot=robot)
 
     @property
     def settings(self) -> dict[str, Any]:
