@@ -89,9 +89,13 @@ class Tolerances:
 #: (Crazyflie's ``|Gᵀy|``) allows 1e-4, never 1e-1.
 #:
 #: ``exact``
-#:     The bar of an answer returned as optimal: an exact vertex (a KKT solve on its
-#:     active set) meets it to rounding; an ε-optimal interior-point answer does not.
-#:     :func:`tmpc.solvers.solve` and the execution loop return only answers that hold
+#:     The bar of an answer returned as optimal: 1e-9 floors on feasibility,
+#:     stationarity and dual sign, which an exact vertex (a KKT solve on its active set)
+#:     meets to rounding and an ε-optimal interior-point answer does not.
+#:     Complementarity and the gap keep the 1e-6 floor: they are products of duals and
+#:     slacks, and a row priced at |y_i| = 1e3 that holds to 1e-10 (an active-set
+#:     method's own tolerance) already gives |y_i s_i| = 1e-7.
+#:     :func:`tmpc.solvers.solve` and the execution loop return only vertices that hold
 #:     at ``exact``.
 #: ``high``
 #:     Tight certification of a backend's own answer (1e-9 floors).
@@ -104,7 +108,7 @@ class Tolerances:
 #:     For the NMPC's IPOPT answers (:mod:`tmpc.nmpc.verify`), which are ε-optimal by
 #:     nature: 1e-6 floors and 1e-6 relative terms. No QP answer is certified with it.
 PROFILES: dict[str, Tolerances] = {
-    "exact": Tolerances(1e-9, 1e-9, 1e-9, 1e-12, 1e-9, 1e-9),
+    "exact": Tolerances(1e-9, 1e-9, 1e-6, 1e-12, 1e-9, 1e-9),
     "high": Tolerances(1e-9, 1e-9, 1e-9, 1e-10, 1e-7, 1e-7),
     "default": Tolerances(1e-6, 1e-6, 1e-6, 1e-9, 1e-6, 1e-6),
     "low": Tolerances(1e-4, 1e-4, 1e-4, 1e-6, 1e-4, 1e-4),
