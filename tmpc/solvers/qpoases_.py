@@ -159,7 +159,9 @@ class QpoasesAdapter(
     module=EXTENSION,
     install_hint=INSTALL_HINT,
     consumes=("x", "y", "active"),
-    exact_vertex=True,
+    # not exact_vertex: the "mpc" preset regularises an ill-conditioned P, and its
+    # certified answers then sit up to ~1e-6 (cold) or 1e-4 (hot) off the vertex
+    # (Atlas, measured by the sweep), so they are polished like interior-point ones
     persistent_workspace=True,
     detects_infeasibility=True,
     default_settings={
