@@ -210,3 +210,13 @@ def test_smoke_reproduction_end_to_end(tmp_path: Path) -> None:
     again = subprocess.run(command, capture_output=True, text=True, check=False, timeout=600)
     assert again.returncode == 0
     assert again.stdout.count("up to date, skipped") == len(reproduce.STAGES)
+
+
+@pytest.mark.parametrize("config_name", ["paper.yaml", "smoke.yaml"])
+def test_stage_outputs_lie_in_the_generated_folders(config_name: str) -> None:
+    # data/ holds the reference data only: a stage that wrote or awaited files there would
+    # mix generated datasets into it (and never find its outputs, rerunning every time)
+    config = load_yaml(REPO_ROOT / "configs" / config_name)
+    for stage in reproduce.STAGES:
+        for path in stage.outputs(config):
+            assert not path.startswith("data/"), (stage.name, path)

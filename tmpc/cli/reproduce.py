@@ -192,7 +192,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("data", ("data",), (),
           lambda o, r: {"robot": r, "out": o / "datasets" / r, "quiet": True,
                         "card_copy": o / "results" / "datasets"},
-          lambda c: [p for r in _robots(c) for p in (f"data/{r}/card.json",
+          lambda c: [p for r in _robots(c) for p in (f"datasets/{r}/card.json",
                                                      f"results/datasets/{r}.json")],
           per_robot=True, per_robot_keys=("n",)),
     Stage("train", ("train",), ("data",),
