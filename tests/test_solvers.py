@@ -328,9 +328,10 @@ class _Scripted(SolverAdapter):
     def __init__(self, answer: RawAnswer | None = None) -> None:
         self.answer = answer
         self.seen: tuple[WarmStart | None, Settings] | None = None
+        self.timer: Timer | None = None
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
-        self.seen = (warm, settings)
+        self.seen, self.timer = (warm, settings), timer
         with timer.setup:
             limits_form(qp, settings["form"])  # crossed limits raise
         with timer.solve:
@@ -353,6 +354,16 @@ def test_template_merges_settings_times_and_names(named_qps) -> None:
     assert solution.setup_time > 0 and solution.solve_time > 0
     with pytest.raises(InvalidProblemError, match=r"warm_start\.x has shape"):
         solve(qp, "daqp", warm_start=WarmStart(x=np.zeros(qp.n + 1)))
+
+
+def test_template_checks_settings_and_hands_the_time_limit_to_the_timer(named_qps) -> None:
+    adapter, qp = _Scripted(), named_qps["box"].qp
+    assert adapter.default_settings == {"tol": 1e-9, "form": "two_sided", "time_limit": 10.0}
+    adapter.solve(qp, None, {"time_limit": 2.0})
+    assert adapter.seen is not None and "time_limit" not in adapter.seen[1]  # no native limit
+    assert adapter.timer is not None and adapter.timer.time_limit == 2.0
+    with pytest.raises(ConfigError, match=r"unknown scripted setting 'tole' \(did you mean 'tol'"):
+        adapter.solve(qp, None, {"tole": 1e-6})
 
 
 def test_template_keeps_answers_of_optimal_solves_only(named_qps) -> None:

@@ -144,7 +144,11 @@ def solve(
         Primal/dual guess and/or initial working set; each backend uses what it
         can, and ``Solution.warm_start_used`` says whether it did.
     settings:
-        Backend settings overriding the adapter's defaults.
+        Backend settings overriding the adapter's defaults
+        (:attr:`SolverAdapter.default_settings`), among them ``time_limit``:
+        seconds one backend call may run (10 by default, see
+        :mod:`tmpc.solvers.limits`). An unknown key raises
+        :class:`~tmpc.errors.ConfigError` naming it and the keys the solver accepts.
     tolerances:
         Certification tolerances; the adapter's
         :attr:`~SolverAdapter.certify_tolerances` when omitted.
@@ -276,5 +280,6 @@ def raise_for_status(solution: Solution, qp: QP) -> None:
         )
     raise SolverFailedError(
         f"{where}: no optimal answer (status {solution.status!r}, backend said "
-        f"{solution.raw_status!r}); try another solver or raise its iteration limit"
+        f"{solution.raw_status!r}); try another solver, or raise its iteration limit or "
+        "its time_limit setting"
     )

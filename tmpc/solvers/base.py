@@ -9,19 +9,18 @@ into the backend's data, call it, and return a :class:`RawAnswer` with the duals
 tmpc's convention (``y >= 0`` for the rows ``G z <= h`` in row order).
 
 :meth:`SolverAdapter.solve` does the rest, the same for every backend: it
-checks the warm start, merges the settings into the defaults, owns the two
-clocks (:class:`Timer`), diagnoses failures of backends that cannot tell an
-infeasible QP from a numerical failure, and builds the :class:`Solution`.
-:func:`tmpc.solvers.solve` then certifies it.
+merges the settings into the defaults and checks them (an unknown key raises
+:class:`~tmpc.errors.ConfigError`; the common ``time_limit`` becomes the backend's
+own limit, :mod:`tmpc.solvers.limits`), owns the two clocks (:class:`Timer`),
+diagnoses failures of backends that cannot tell an infeasible QP from a numerical
+failure, and builds the :class:`Solution`. :func:`tmpc.solvers.solve` then certifies it.
 """
 
 from __future__ import annotations
 
 import importlib
-import time
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from collections.abc import Collection, Iterable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
@@ -40,6 +39,7 @@ from tmpc.qp.solution import (
     Solution,
     WarmStart,
 )
+from tmpc.solvers.limits import DEFAULT_TIME_LIMIT, TIME_LIMIT, Timer, backend_settings, stopwatch
 from tmpc.solvers.support import diagnosed
 
 __all__ = [
@@ -113,37 +113,6 @@ class RawAnswer:
         return cls(status, f"{type(error).__name__}: {error}")
 
 
-class _Phase:
-    """A clock that adds the seconds spent inside each ``with`` block (``time.perf_counter``)."""
-
-    __slots__ = ("_start", "seconds")
-
-    def __init__(self) -> None:
-        self.seconds = 0.0
-        self._start = 0.0
-
-    def __enter__(self) -> None:
-        self._start = time.perf_counter()
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.seconds += time.perf_counter() - self._start
-
-
-class Timer:
-    """The two clocks of a :class:`Solution`, handed by the template to each backend call.
-
-    ``with timer.setup:`` wraps converting the QP and setting the backend up
-    (``Solution.setup_time``), ``with timer.solve:`` the backend's solve calls
-    (``Solution.solve_time``); blocks of the same clock add up (a retry).
-    """
-
-    __slots__ = ("setup", "solve")
-
-    def __init__(self) -> None:
-        self.setup = _Phase()
-        self.solve = _Phase()
-
-
 class Workspace(Protocol):
     """What :meth:`SolverAdapter.sequence` returns: raw solves of QPs sharing P, G and A."""
 
@@ -206,7 +175,16 @@ class SolverAdapter(ABC):
         exception that starts to pass is reported) and the benchmark marks them.
     default_settings:
         Backend settings tmpc uses unless the caller overrides them (tight
-        tolerances, silence).
+        tolerances, silence, a finite iteration cap), and ``time_limit``:
+        seconds one backend call may run (:data:`~tmpc.solvers.limits.DEFAULT_TIME_LIMIT`
+        unless the class gives its own; ``math.inf``: the iteration cap alone). A
+        call that a limit stops ends ``"max_iter"``, the reason in ``raw_status``.
+        A caller's key that is neither one of these nor in :meth:`backend_options`
+        raises :class:`~tmpc.errors.ConfigError`.
+    time_limit_option:
+        The backend's own wall-time option that ``time_limit`` becomes, or
+        ``None`` when the backend has none: then the iteration cap alone bounds a
+        call, and ``time_limit`` only stops the adapter's retries (:meth:`Timer.expired`).
     """
 
     name: ClassVar[str]
@@ -222,6 +200,7 @@ class SolverAdapter(ABC):
     certify_tolerances: ClassVar[Tolerances] = PROFILES["default"]
     conformance_exceptions: ClassVar[dict[str, str]] = {}
     default_settings: ClassVar[dict[str, Any]] = {}
+    time_limit_option: ClassVar[str | None] = None
 
     def __init_subclass__(
         cls,
@@ -250,6 +229,8 @@ class SolverAdapter(ABC):
             )
         for key, value in attributes.items():
             setattr(cls, key, value)
+        if TIME_LIMIT not in cls.default_settings:
+            cls.default_settings = {**cls.default_settings, TIME_LIMIT: DEFAULT_TIME_LIMIT}
         if hasattr(cls, "name") and not hasattr(cls, "module"):
             cls.module = cls.name
         if hasattr(cls, "module") and not hasattr(cls, "install_hint"):
@@ -264,6 +245,18 @@ class SolverAdapter(ABC):
             return False
         return True
 
+    @classmethod
+    def backend_options(cls) -> Collection[str]:
+        """The backend's own option names that the adapter passes through (none here)."""
+        return ()
+
+    @classmethod
+    def backend_settings(cls, settings: dict[str, Any]) -> tuple[Settings, float]:
+        """``(settings of the backend call, time limit)``: checked, see :attr:`default_settings`."""
+        return backend_settings(
+            cls.name, cls.default_settings, cls.backend_options, settings, cls.time_limit_option
+        )
+
     def solve(self, qp: QP, warm_start: WarmStart | None, settings: dict[str, Any]) -> Solution:
         """Solve ``qp`` and return a raw (uncertified) :class:`Solution`.
 
@@ -276,7 +269,7 @@ class SolverAdapter(ABC):
             checks it; the execution loop builds it itself); each backend uses
             what it can.
         settings:
-            Overrides of :attr:`default_settings` (merged here).
+            Overrides of :attr:`default_settings` (merged and checked here).
 
         Returns
         -------
@@ -286,9 +279,10 @@ class SolverAdapter(ABC):
             An infeasible, unbounded or failed solve is a status, not an
             exception; a refusal of the backend is kept in ``raw_status``.
         """
-        timer = Timer()
+        options, limit = self.backend_settings(settings)
+        timer = Timer(limit)
         try:
-            raw = self._call(qp, warm_start, {**self.default_settings, **settings}, timer)
+            raw = self._call(qp, warm_start, options, timer)
         except InfeasibleProblemError as proof:  # found while converting: the backend not called
             raw = RawAnswer(STATUS_INFEASIBLE, str(proof), 0)
         return self.to_solution(qp, raw, timer)
@@ -304,7 +298,8 @@ class SolverAdapter(ABC):
         warm:
             The caller's warm start, already checked against ``qp``.
         settings:
-            :attr:`default_settings` updated with the caller's.
+            :attr:`default_settings` updated with the caller's, checked, with
+            ``time_limit`` as :attr:`time_limit_option` (when not ``None``).
         timer:
             Conversion and set-up run inside ``with timer.setup:``, the
             backend's solve calls inside ``with timer.solve:``.
@@ -384,14 +379,3 @@ def get_adapter(name: str) -> SolverAdapter:
         )
     adapter = _INSTANCES[name] = cls()
     return adapter
-
-
-@contextmanager
-def stopwatch() -> Iterator[list[float]]:
-    """Measure a block with ``time.perf_counter``; the elapsed seconds land in ``[0]``."""
-    elapsed = [0.0]
-    start = time.perf_counter()
-    try:
-        yield elapsed
-    finally:
-        elapsed[0] = time.perf_counter() - start

@@ -15,6 +15,10 @@ starting point (interior-point start from its own initialisation), so
 nothing is consumed; qpsolvers drops ``initvals`` for Clarabel too.
 ``AlmostSolved`` (reduced tolerances) counts as optimal and is left to
 certification.
+
+Limits: ``max_iter`` and Clarabel's own ``time_limit`` (seconds, which the common
+``time_limit`` setting becomes); a solve they stop ends ``"max_iter"``
+(``MaxIterations``, ``MaxTime``).
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import scipy.sparse as sp
 from tmpc.qp.program import QP
 from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
 from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
+from tmpc.solvers.limits import public_names
 from tmpc.solvers.support import upper_csc
 
 _STATUS = status_map(
@@ -61,8 +66,16 @@ class ClarabelAdapter(
     # Clarabel's defaults (tol_gap_abs = tol_gap_rel = tol_feas = 1e-8)
     # certify at the default profile; spelled out to be explicit.
     default_settings={"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8, "max_iter": 200},
+    time_limit_option="time_limit",
 ):
     """Clarabel with a zero cone (equalities) and an orthant (``G z <= h``), silent."""
+
+    @classmethod
+    def backend_options(cls) -> list[str]:
+        """The fields of Clarabel's ``DefaultSettings``."""
+        import clarabel
+
+        return [name for name in public_names(clarabel.DefaultSettings()) if name != "default"]
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """Clarabel's ``DefaultSolver`` on the cone data; its ``z`` holds both duals."""

@@ -22,6 +22,10 @@ set. A warm-started solve that does not end optimal is retried cold
 ``"unknown"`` or raises ``ValueError`` (singular KKT system). The adapter
 then asks :func:`tmpc.solvers.support.diagnose_failure` (two small LPs) which
 it is; that time is included in ``solve_time``.
+
+Limits: ``coneqp`` has no wall-time limit; ``maxiters`` (interior-point
+iterations) alone bounds a call, reported ``"max_iter"``. The ``time_limit``
+setting is accepted and only stops the cold retry after a failed warm start.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, registe
 
 #: Smallest slack / dual handed to CVXOPT in a warm start (it needs the interior).
 INTERIOR_MARGIN = 1e-8
+#: The options ``coneqp`` reads (``show_progress`` is the adapter's: always off).
+CONEQP_OPTIONS = ("abstol", "reltol", "feastol", "maxiters", "refinement", "kktreg", "debug")
 
 
 def _initial_values(qp: QP, warm_start: WarmStart | None, matrix: Any) -> dict[str, Any] | None:
@@ -65,6 +71,11 @@ class CvxoptAdapter(
 ):
     """CVXOPT's ``solvers.qp`` with dense matrices, silent."""
 
+    @classmethod
+    def backend_options(cls) -> tuple[str, ...]:
+        """The options ``coneqp`` reads (:data:`CONEQP_OPTIONS`)."""
+        return CONEQP_OPTIONS
+
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """``solvers.qp`` (``coneqp``) on dense data; a warm start that fails is retried cold."""
         from cvxopt import matrix, solvers
@@ -82,7 +93,7 @@ class CvxoptAdapter(
         with timer.solve:
             try:
                 result = solvers.qp(*args, initvals=initvals, options=options, **constraints)
-                if initvals is not None and result["status"] != "optimal":
+                if initvals is not None and result["status"] != "optimal" and not timer.expired():
                     initvals = None  # a poor start: solve cold before giving up
                     result = solvers.qp(*args, options=options, **constraints)
             except (ValueError, ArithmeticError) as error:  # e.g. a singular KKT system

@@ -11,6 +11,14 @@ A :class:`~tmpc.solvers.WarmStart` working set becomes ``sense`` flags
 working set (exit flag -6); the adapter then solves cold and reports
 ``warm_start_used = False``. Duals come back as DAQP's signed ``lam`` (``> 0``
 upper active, ``< 0`` lower active) and are mapped to one ``y >= 0`` per row.
+
+Limits (checked with daqp 0.11.0): ``iter_limit`` (exit flag -4) and DAQP's own
+wall-time limit ``time_limit`` (seconds, exit flag -7), which the common
+``time_limit`` setting becomes; both end ``"max_iter"``. DAQP reports infeasible
+(-1) and unbounded (-3) QPs itself, but not *inconsistent equality rows*
+(``x0 = 0`` and ``x0 = 1``): a cold solve then stops with -6, as for a rejected
+working set. So a failed answer is diagnosed by the linear programs of
+:func:`tmpc.solvers.support.diagnosed` (``detects_infeasibility`` is false).
 """
 
 from __future__ import annotations
@@ -31,7 +39,17 @@ SENSE_ACTIVE = 1
 SENSE_LOWER = 2
 SENSE_EQUALITY = 5
 EXITFLAG_OVERDETERMINED = -6
-_STATUS = status_map(optimal=(1, 2), infeasible=(-1,), unbounded=(-3,), max_iter=(-4,))
+_STATUS = status_map(optimal=(1, 2), infeasible=(-1,), unbounded=(-3,), max_iter=(-4, -7))
+#: What DAQP's exit flags other than optimal mean (``raw_status`` of such an answer).
+_EXIT_REASONS = {
+    -1: "infeasible",
+    -2: "cycling detected",
+    -3: "unbounded",
+    -4: "iteration limit (iter_limit) reached",
+    -5: "nonconvex problem",
+    -6: "overdetermined working set (dependent active or equality rows)",
+    -7: "time limit (time_limit) reached",
+}
 
 
 def daqp_arrays(
@@ -108,8 +126,10 @@ class DaqpData:
 
     def answer(self, qp: QP, x: Any, exitflag: Any, info: dict[str, Any], warm: bool) -> RawAnswer:
         """DAQP's ``(x, exitflag, info)`` in tmpc's conventions."""
-        status = _STATUS.get(int(exitflag), STATUS_FAILED)
-        raw = RawAnswer(status, int(exitflag), int(info.get("iterations", -1)), warm)
+        flag = int(exitflag)
+        status = _STATUS.get(flag, STATUS_FAILED)
+        reason = flag if status == STATUS_OPTIMAL else f"{flag}: {_EXIT_REASONS.get(flag, '?')}"
+        raw = RawAnswer(status, reason, int(info.get("iterations", -1)), warm)
         if status == STATUS_OPTIMAL:
             # lam: DAQP's signed multiplier per constraint (> 0 upper side active, < 0 lower),
             # bounds and general rows first, then the equalities (tmpc's y_eq, same sign)
@@ -128,10 +148,18 @@ class DaqpAdapter(
     exact_vertex=True,
     exact_hot=True,
     persistent_workspace=True,
-    detects_infeasibility=True,
-    default_settings={"primal_tol": 1e-9, "dual_tol": 1e-12},
+    time_limit_option="time_limit",
+    # iter_limit: DAQP's Python default, spelled out (a bound of every call)
+    default_settings={"primal_tol": 1e-9, "dual_tol": 1e-12, "iter_limit": 10_000},
 ):
     """DAQP through its own Python API (``daqp.solve``)."""
+
+    @classmethod
+    def backend_options(cls) -> list[str]:
+        """The keys of ``daqp.Model().settings``."""
+        import daqp
+
+        return list(daqp.Model().settings)
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """``daqp.solve``; a working-set guess DAQP rejects (exit flag -6) is retried cold."""
@@ -142,7 +170,8 @@ class DaqpAdapter(
         used = data.guess is not None
         with timer.solve:
             x, _, exitflag, info = daqp.solve(qp.P, qp.q, *data.rows, data.sense, **settings)
-            if used and exitflag == EXITFLAG_OVERDETERMINED:  # a rejected guess: solve cold
+            rejected = used and exitflag == EXITFLAG_OVERDETERMINED and not timer.expired()
+            if rejected:  # a rejected guess: solve cold
                 used = False
                 x, _, exitflag, info = daqp.solve(
                     qp.P, qp.q, *data.rows, data.cold_sense, **settings
@@ -170,11 +199,13 @@ class DaqpSequence:
     Parameters
     ----------
     settings:
-        DAQP settings (the adapter's defaults when omitted).
+        Overrides of :attr:`DaqpAdapter.default_settings`, checked here (an
+        unknown key raises :class:`~tmpc.errors.ConfigError`; ``time_limit``
+        becomes DAQP's own).
     """
 
     def __init__(self, settings: dict[str, Any] | None = None) -> None:
-        self.settings = {**DaqpAdapter.default_settings, **(settings or {})}
+        self.settings, self.time_limit = DaqpAdapter.backend_settings(settings or {})
         self._model: Any = None
         self._matrices: tuple[Any, ...] | None = None
 
@@ -187,7 +218,7 @@ class DaqpSequence:
 
     def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution:
         """Update and solve when the matrices match the previous QP's, otherwise set up."""
-        timer = Timer()
+        timer = Timer(self.time_limit)
         with timer.setup:
             data = DaqpData.of(qp, warm_start)
             ok = self._update(qp, data) if self._same(qp) else self._setup(qp, data)

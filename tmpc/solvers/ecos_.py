@@ -35,6 +35,10 @@ after the scaling above) and ``y`` is ``y_eq`` with tmpc's sign.
 ECOS has no warm start at all (the Python ``ecos.solve`` takes none):
 ``uses_primal_start`` is false. Exit flag 10 (optimal within the reduced
 "inaccurate" tolerances) is reported as optimal and left to certification.
+
+Limits: ECOS has no wall-time limit; ``max_iters`` (interior-point iterations)
+alone bounds a call, reported ``"max_iter"`` (exit flag -1); the ``time_limit``
+setting is accepted but has nothing to stop.
 """
 
 from __future__ import annotations
@@ -55,6 +59,11 @@ RANK_TOLERANCE = 1e-12
 #: ``q⊥`` below this (relative to ``|q|``) counts as zero: the norm form applies.
 NULL_TOLERANCE = 1e-12
 _STATUS = status_map(optimal=(0, 10), infeasible=(1, 11), unbounded=(2, 12), max_iter=(-1,))
+#: The keywords of ``ecos.solve`` for continuous problems (``verbose`` is the adapter's).
+ECOS_OPTIONS = (
+    "feastol", "abstol", "reltol", "feastol_inacc", "abstol_inacc", "reltol_inacc",
+    "max_iters", "nitref",
+)  # fmt: skip
 
 
 def hessian_factor(
@@ -156,3 +165,8 @@ class EcosAdapter(
             answer.y = scale * np.asarray(result["z"][: qp.m], dtype=float)
             answer.y_eq = scale * np.asarray(result["y"], dtype=float) if qp.p else None
         return answer
+
+    @classmethod
+    def backend_options(cls) -> tuple[str, ...]:
+        """The keywords of ``ecos.solve`` (:data:`ECOS_OPTIONS`)."""
+        return ECOS_OPTIONS

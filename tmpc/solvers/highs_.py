@@ -31,10 +31,16 @@ when the first instance of a process is built is swallowed at fd level.
 ``qp_regularization_value`` (``1e-7`` added to the Hessian by default) is set
 to 0, which certifies the LIPMWALK problems that the regularised Hessian
 misses at the default profile.
+
+Limits: ``qp_iteration_limit`` and HiGHS's own ``time_limit`` (seconds, which the
+common ``time_limit`` setting becomes); a run they stop ends ``"max_iter"``
+("Iteration limit reached", "Time limit reached").
 """
 
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -45,6 +51,7 @@ from tmpc.qp.program import QP
 from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
 from tmpc.qp.twosided import TwoSidedForm
 from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
+from tmpc.solvers.limits import public_names
 from tmpc.solvers.support import limits_form, lower_csc, pop_form, silenced
 
 #: Relative slack under which a constraint counts as tight at the warm-start point.
@@ -181,8 +188,24 @@ class HighsAdapter(
         # 1e-9 regularisation); qpbenchmark's MPC problems need < 600 iterations
         "qp_iteration_limit": 10_000,
     },
+    time_limit_option="time_limit",
 ):
     """HiGHS's QP solver through ``highspy``, silent, on the two-sided form."""
+
+    @classmethod
+    def backend_options(cls) -> set[str]:
+        """HiGHS's option names: those ``writeOptions`` lists and those of ``getOptions``."""
+        import highspy
+
+        with silenced():
+            highs = highspy.Highs()
+        highs.setOptionValue("output_flag", False)
+        with tempfile.TemporaryDirectory() as folder:
+            path = Path(folder) / "options.txt"
+            highs.writeOptions(str(path))
+            lines = path.read_text().splitlines()
+        listed = {line.split("=")[0].strip() for line in lines if "=" in line and line[0] != "#"}
+        return listed | set(public_names(highs.getOptions()))
 
     def __init__(self) -> None:
         import highspy
@@ -205,7 +228,7 @@ class HighsAdapter(
         statuses = _status_map(highspy)
         highs = _run(highspy, qp, form, model, options, warm if hot else None, timer)
         status = statuses.get(highs.getModelStatus(), STATUS_FAILED)
-        if hot and status != STATUS_OPTIMAL:  # a hot start that did not end optimal: go cold
+        if hot and status != STATUS_OPTIMAL and not timer.expired():  # go cold
             hot = False
             highs = _run(highspy, qp, form, model, options, None, timer)
             status = statuses.get(highs.getModelStatus(), STATUS_FAILED)

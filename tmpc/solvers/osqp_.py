@@ -26,7 +26,13 @@ QP) and the ``eps = 1e-5`` iterate is not accurate enough; the adapter then
 continues ADMM from that iterate to ``refine_eps`` (tmpc-level setting,
 ``1e-8``; ``None`` disables), 25 more iterations on WHLIPBAL10. OSQP prints
 "Polishing not needed" whatever ``verbose`` says; the call runs with the
-C-level stdout silenced.
+C-level stdout silenced (``verbose`` is therefore not a setting).
+
+Limits: ``max_iter`` and OSQP's own ``time_limit`` (seconds, which the common
+``time_limit`` setting becomes), each for the first solve and for the
+refinement; a solve they stop ends ``"max_iter"`` ("maximum iterations
+reached", "run time limit reached"). The refinement is not started once
+``time_limit`` is spent.
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ from tmpc.qp.program import QP
 from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
 from tmpc.qp.twosided import TwoSidedForm
 from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
+from tmpc.solvers.limits import public_names
 from tmpc.solvers.support import (
     bounds_as_rows,
     limits_form,
@@ -87,8 +94,17 @@ class OsqpAdapter(
         "max_iter": 10_000,
         "refine_eps": 1e-8,
     },
+    time_limit_option="time_limit",
 ):
     """OSQP with polishing, silent, on the two-sided form."""
+
+    @classmethod
+    def backend_options(cls) -> list[str]:
+        """The fields of ``OSQPSettings`` and the names ``OSQP.update_settings`` maps."""
+        import osqp
+
+        fields = public_names(osqp.OSQP().ext.OSQPSettings)
+        return [name for name in fields if name != "verbose"] + ["solver_type", "cg_preconditioner"]
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """OSQP on the rows and equalities; ADMM refined when there was nothing to polish."""
@@ -117,7 +133,8 @@ class OsqpAdapter(
         with timer.solve, silenced():
             result = solver.solve(raise_error=False)
             iterations = int(result.info.iter)
-            if refine_eps is not None and result.info.status_polish == POLISH_NOT_NEEDED:
+            unpolished = result.info.status_polish == POLISH_NOT_NEEDED
+            if refine_eps is not None and unpolished and not timer.expired():
                 solver.update_settings(eps_abs=refine_eps, eps_rel=refine_eps)
                 result = solver.solve(raise_error=False)  # continues from the iterate
                 iterations += int(result.info.iter)

@@ -19,6 +19,10 @@ two-sided form (positive when the upper side binds) and ``y`` is ``y_eq``.
 Warm start (checked with piqp 0.7.0): ``DenseSolver.solve()`` takes no
 starting point and the Python API exposes none, so nothing is consumed;
 qpsolvers likewise drops ``initvals`` for PIQP.
+
+Limits: PIQP 0.7 has no wall-time limit; ``max_iter`` (interior-point
+iterations, each one factorisation) alone bounds a call, and the ``time_limit``
+setting is accepted but has nothing to stop.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ from tmpc.qp.program import QP
 from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
 from tmpc.qp.twosided import TwoSidedForm
 from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
+from tmpc.solvers.limits import public_names
 from tmpc.solvers.support import limits_form, pop_form, upper_csc, use_sparse
 
 
@@ -73,6 +78,13 @@ class PiqpAdapter(
     },
 ):
     """PIQP's dense or sparse solver on the two-sided form, silent."""
+
+    @classmethod
+    def backend_options(cls) -> list[str]:
+        """The fields of PIQP's settings (the same for both solvers)."""
+        import piqp
+
+        return public_names(piqp.DenseSolver().settings)
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """PIQP's dense or sparse solver on the rows in the ``form`` setting."""

@@ -29,6 +29,18 @@ so when ``warm_start.y`` is given the bounds are passed as general rows. A
 warm-started solve that does not end optimal is retried cold. ``uses_primal_start`` and
 ``uses_dual_start`` are true; there is no working set (qpsolvers passes only
 ``x``).
+
+Limits (checked with proxsuite 0.8.0): ProxQP has no wall-time limit, and its
+``max_iter`` counts *outer* (proximal) iterations only: each runs up to
+``max_iter_in`` inner ones (ProxQP's default 1 500). On an infeasible Crazyflie
+QP (θ sampled × 5) ProxQP's primal infeasibility test never fires and the inner
+loops run full: 819 084 iterations, 166 s dense, for 1 000 outer ones. The
+adapter caps the inner loops at 20 (``max_iter_in``), which bounds a call by
+``max_iter × max_iter_in = 20 000`` iterations (about 2 s on that QP); on
+qpbenchmark's MPC problems and 60 sampled θ of each robot the answers and the
+iteration counts are those of the default but for one Upkie θ (58 against 55
+iterations). ``time_limit`` is accepted and only stops the cold retry after a
+failed warm start (:meth:`~tmpc.solvers.base.Timer.expired`).
 """
 
 from __future__ import annotations
@@ -42,6 +54,7 @@ from tmpc.qp.program import QP
 from tmpc.qp.solution import STATUS_FAILED, STATUS_OPTIMAL, WarmStart
 from tmpc.qp.twosided import TwoSidedForm
 from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register, status_map
+from tmpc.solvers.limits import public_names
 from tmpc.solvers.support import (
     bounds_as_rows,
     csc,
@@ -112,9 +125,18 @@ class ProxqpAdapter(
         "eps_duality_gap_rel": 0.0,
         # a guard (ProxQP's default is 10 000): conformance problems need < 20
         "max_iter": 1000,
+        # inner iterations per outer one (ProxQP's default 1 500): see the module doc
+        "max_iter_in": 20,
     },
 ):
     """ProxQP's dense backend with box constraints, silent."""
+
+    @classmethod
+    def backend_options(cls) -> list[str]:
+        """The fields of ProxQP's settings (the same for both backends)."""
+        from proxsuite import proxqp
+
+        return public_names(proxqp.dense.QP(1, 0, 0).settings)
 
     def _call(self, qp: QP, warm: WarmStart | None, settings: Settings, timer: Timer) -> RawAnswer:
         """ProxQP dense (with boxes) or sparse; a warm start that fails is retried cold."""
@@ -137,7 +159,8 @@ class ProxqpAdapter(
         with timer.solve:
             if used:
                 solver.solve(x_start, None, z_start)
-                if statuses.get(solver.results.info.status) != STATUS_OPTIMAL:  # retry cold
+                failed = statuses.get(solver.results.info.status) != STATUS_OPTIMAL
+                if failed and not timer.expired():  # retry cold
                     used = False
                     solver.settings.initial_guess = proxqp.EQUALITY_CONSTRAINED_INITIAL_GUESS
                     solver.solve()

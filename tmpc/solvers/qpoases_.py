@@ -29,6 +29,16 @@ Hessian (``H + εI``), which turns an unbounded QP into a huge finite answer:
 when a regularised answer is not even certified at the ``low`` profile, the QP
 is solved again with the unregularised ``default`` preset, whose curvature
 tests report unboundedness (``unregularised_fallback``).
+
+Limits: ``max_wsr`` working-set recalculations per ``init``/``hotstart`` and
+qpOASES' own wall-time limit ``cputime`` (the ``max_cpu_time`` setting, which the
+common ``time_limit`` becomes); both stop with ``RET_MAX_NWSR_REACHED``, reported
+``"max_iter"`` (with "time limit" in ``raw_status`` when the clock stopped it).
+qpOASES does not always tell an unbounded QP from a stall: on an LP with a free
+descent direction (``P = 0``) the unregularised solve runs out of working-set
+recalculations. A ``"failed"`` or ``"max_iter"`` answer is therefore diagnosed by
+the linear programs of :func:`tmpc.solvers.support.diagnosed` (``detects_infeasibility``
+is false).
 """
 
 from __future__ import annotations
@@ -49,9 +59,11 @@ from tmpc.qp.solution import (
     WarmStart,
 )
 from tmpc.solvers.base import RawAnswer, Settings, SolverAdapter, Timer, register
+from tmpc.solvers.limits import public_names
 from tmpc.solvers.qpoases_binding import (
     EXTENSION,
     INSTALL_HINT,
+    RUN_SETTINGS,
     QpoasesData,
     build_options,
     dual_start,
@@ -72,11 +84,18 @@ REGULARISED_CHECK = PROFILES["low"]
 FALLBACK_PRESET = "default"
 
 
-def _answer(result: Any, data: QpoasesData, iterations: int, warm: bool) -> RawAnswer:
-    """One ``init``/``hotstart`` result in tmpc's conventions (duals: :func:`tmpc_duals`)."""
-    answer = RawAnswer(
-        status_of(result), f"{result.return_value}: {result.message}", iterations, warm
-    )
+def _answer(
+    result: Any, data: QpoasesData, iterations: int, warm: bool, limit: float | None
+) -> RawAnswer:
+    """One ``init``/``hotstart`` result in tmpc's conventions (duals: :func:`tmpc_duals`).
+
+    ``limit`` is the ``max_cpu_time`` the call had (``None``: none).
+    """
+    status = status_of(result)
+    message = f"{result.return_value}: {result.message}"
+    if status == STATUS_MAX_ITER and limit is not None and result.cpu_time >= limit:
+        message += f" (time limit max_cpu_time = {limit:g} s reached)"
+    answer = RawAnswer(status, message, iterations, warm)
     if answer.status == STATUS_OPTIMAL:
         answer.x = np.asarray(result.x)
         answer.y, answer.y_eq = tmpc_duals(data, result.y)
@@ -125,29 +144,31 @@ def solve_init(
         solver = ext.Solver(data.n, data.nC, build_options(settings), use_b)
         problem = data.problem()
         problem.update(max_wsr=max_wsr(settings, data.n, data.nC))
-        problem.update(max_cpu_time=settings.get("max_cpu_time"))
+        limit = settings.get("max_cpu_time")
+        problem.update(max_cpu_time=limit)
         warm = _init_arguments(data, warm_start)
     with timer.solve:
         result = solver.init(**problem, **warm)
         iterations, notes = result.nwsr, []
-        if "y0" in warm and stale_duals(result):
+        if "y0" in warm and stale_duals(result) and not timer.expired():
             notes.append("the dual start left duals outside the working set, solved without it")
             del warm["y0"]
             result = solver.init(**problem, **warm)
             iterations += result.nwsr
-        if warm and status_of(result) in (STATUS_FAILED, STATUS_MAX_ITER):
+        failed = status_of(result) in (STATUS_FAILED, STATUS_MAX_ITER)
+        if warm and failed and not timer.expired():
             notes.append(f"warm start rejected ({result.message}), solved cold")
             warm = {}
             result = solver.init(**problem)
             iterations += result.nwsr
-        answer = _answer(result, data, iterations, bool(warm))
-        fallback = bool(settings.get("unregularised_fallback", True))
+        answer = _answer(result, data, iterations, bool(warm), limit)
+        fallback = bool(settings.get("unregularised_fallback", True)) and not timer.expired()
         if fallback and _regularised_failure(qp, result, answer):
             notes.append(f"regularised answer not optimal, re-solved with preset {FALLBACK_PRESET}")
             plain = {**settings, "preset": FALLBACK_PRESET, "enableRegularisation": False}
             solver = ext.Solver(data.n, data.nC, build_options(plain), use_b)
             result = solver.init(**problem)
-            answer = _answer(result, data, iterations + result.nwsr, False)
+            answer = _answer(result, data, iterations + result.nwsr, False, limit)
     answer.raw_status = "; ".join([answer.raw_status, *notes])
     return answer, solver, data
 
@@ -163,11 +184,10 @@ class QpoasesAdapter(
     # certified answers then sit up to ~1e-6 (cold) or 1e-4 (hot) off the vertex
     # (Atlas, measured by the sweep), so they are polished like interior-point ones
     persistent_workspace=True,
-    detects_infeasibility=True,
+    time_limit_option="max_cpu_time",
     default_settings={
         "preset": "mpc",
         "max_wsr": None,
-        "max_cpu_time": None,
         "use_qproblemb": True,
         "unregularised_fallback": True,
     },
@@ -179,12 +199,18 @@ class QpoasesAdapter(
 
     Settings: ``preset`` (``"mpc"``, ``"default"``, ``"reliable"``, ``"fast"``),
     ``max_wsr`` (working-set recalculations; ``None``: ``10 (n + nC) + 100``),
-    ``max_cpu_time`` (seconds, ``None``: no limit), ``use_qproblemb``
+    ``max_cpu_time`` (seconds per ``init``/``hotstart``; the ``time_limit`` setting
+    unless given), ``use_qproblemb``
     (``QProblemB`` for bound-only QPs; on WHLIPBAL 1.75× faster than ``QProblem``
     with the default preset, 1.15× with ``mpc``), ``unregularised_fallback``
     (see the module docstring), and any qpOASES ``Options`` field by its name
     (e.g. ``terminationTolerance``).
     """
+
+    @classmethod
+    def backend_options(cls) -> list[str]:
+        """The run settings of the binding and the fields of qpOASES' ``Options``."""
+        return [*RUN_SETTINGS, *public_names(load_extension().Options("mpc"))]
 
     @classmethod
     def available(cls) -> bool:
@@ -220,12 +246,13 @@ class QpoasesSequence:
     Parameters
     ----------
     settings:
-        Overrides of :attr:`QpoasesAdapter.default_settings`.
+        Overrides of :attr:`QpoasesAdapter.default_settings`, checked here (an
+        unknown key raises :class:`~tmpc.errors.ConfigError`, not mid-sequence).
     """
 
     def __init__(self, settings: dict[str, Any] | None = None) -> None:
-        self.settings = {**QpoasesAdapter.default_settings, **(settings or {})}
-        build_options(self.settings)  # an unknown setting fails here, not mid-sequence
+        self.settings, self.time_limit = QpoasesAdapter.backend_settings(settings or {})
+        build_options(self.settings)  # a bad preset or option value fails here too
         self._solver: Any = None
         self._data: QpoasesData | None = None
         self._qp: QP | None = None
@@ -236,7 +263,7 @@ class QpoasesSequence:
 
     def solve(self, qp: QP, warm_start: WarmStart | None = None) -> Solution:
         """Hot-start from the previous QP when its matrices match, otherwise ``init``."""
-        timer = Timer()
+        timer = Timer(self.time_limit)
         if self._data is None or not self._same_matrices(qp):
             answer, self._solver, self._data = solve_init(qp, warm_start, self.settings, timer)
         else:
@@ -271,16 +298,16 @@ class QpoasesSequence:
         if crossed:  # qpOASES' hotstart may claim success on crossed limits: never call it
             why = f"hotstart skipped: {crossed} constraint(s) with lower limit > upper limit"
             return RawAnswer(STATUS_INFEASIBLE, why, 0)
+        limit = self.settings.get("max_cpu_time")
         with timer.solve:
-            result = self._solver.hotstart(
-                g, **limits, max_wsr=budget, max_cpu_time=self.settings.get("max_cpu_time")
-            )
-            answer = _answer(result, data, result.nwsr, True)
+            result = self._solver.hotstart(g, **limits, max_wsr=budget, max_cpu_time=limit)
+            answer = _answer(result, data, result.nwsr, True, limit)
         answer.raw_status = f"hotstart {answer.raw_status}"
-        if answer.status == STATUS_FAILED or (
+        lost = answer.status == STATUS_FAILED or (
             self.settings.get("unregularised_fallback", True)
             and _regularised_failure(qp, result, answer)
-        ):  # qpOASES lost its way: solve afresh (its time and iterations add up)
+        )
+        if lost and not timer.expired():  # solve afresh (its time and iterations add up)
             retry, self._solver, self._data = solve_init(qp, None, self.settings, timer)
             retry.iterations += answer.iterations
             retry.raw_status = f"{answer.raw_status}; then init: {retry.raw_status}"

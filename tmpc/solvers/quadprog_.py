@@ -16,6 +16,12 @@ start (the Python ``solve_qp`` takes none): nothing is consumed. Its
 "constraints are inconsistent" error is reported as infeasible; the other
 failures are passed to :func:`tmpc.solvers.support.diagnosed`, so an
 unbounded QP (singular ``P``) is reported as such.
+
+Limits: ``solve_qp`` takes no option at all, neither an iteration nor a time
+limit. The Goldfarb–Idnani dual method ends after finitely many steps for a
+positive definite ``P`` (the dual objective increases at every full step, so no
+working set comes back): its iterations are bounded by the method, not by a
+setting. ``time_limit`` is accepted and has nothing to stop.
 """
 
 from __future__ import annotations
@@ -63,9 +69,7 @@ class QuadprogAdapter(
             a = np.ascontiguousarray(-qp.q)
         with timer.solve:
             try:
-                x, _, _, iterations, multipliers, _ = quadprog.solve_qp(
-                    P, a, C, b, qp.p, **settings
-                )
+                x, _, _, iterations, multipliers, _ = quadprog.solve_qp(P, a, C, b, qp.p)
             except ValueError as error:
                 status = STATUS_INFEASIBLE if "inconsistent" in str(error) else STATUS_FAILED
                 return RawAnswer.from_error(error, status)

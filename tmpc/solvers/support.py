@@ -44,6 +44,7 @@ from tmpc.qp.solution import (
     Solution,
 )
 from tmpc.qp.twosided import TwoSidedForm, to_two_sided
+from tmpc.solvers.limits import DEFAULT_TIME_LIMIT
 
 __all__ = [
     "BACKENDS",
@@ -279,6 +280,10 @@ def diagnosed(solution: Solution, qp: QP) -> Solution:
     return solution
 
 
+#: Options of the diagnosis LPs (SciPy's HiGHS): bounded in time like a backend call.
+LP_OPTIONS = {"time_limit": DEFAULT_TIME_LIMIT}
+
+
 def diagnose_failure(qp: QP) -> str | None:
     """``"infeasible"``, ``"unbounded"`` or ``None`` for a QP a backend failed on.
 
@@ -290,7 +295,8 @@ def diagnose_failure(qp: QP) -> str | None:
        ``-1 <= d <= 1`` — a negative optimum (beyond round-off) is a direction
        along which the objective decreases without bound.
 
-    ``None`` means neither: the failure was numerical.
+    ``None`` means neither: the failure was numerical (or an LP ran past
+    :data:`~tmpc.solvers.limits.DEFAULT_TIME_LIMIT`).
     """
     from scipy.optimize import linprog
 
@@ -304,6 +310,7 @@ def diagnose_failure(qp: QP) -> str | None:
         b_eq=qp.b if A_eq is not None else None,
         bounds=(None, None),
         method="highs",
+        options=LP_OPTIONS,
     )
     if feasibility.status == 2:
         return STATUS_INFEASIBLE
@@ -318,6 +325,7 @@ def diagnose_failure(qp: QP) -> str | None:
         b_eq=np.zeros(ray_eq.shape[0]),
         bounds=(-1.0, 1.0),
         method="highs",
+        options=LP_OPTIONS,
     )
     scale = max(float(np.abs(qp.q).max(initial=0.0)), 1.0)
     if ray.status == 0 and ray.fun < -1e-9 * scale:

@@ -58,6 +58,7 @@ __all__ = [
     "EXTENSION",
     "INSTALL_HINT",
     "QPOASES_INFTY",
+    "RUN_SETTINGS",
     "QpoasesData",
     "build_options",
     "dual_start",
