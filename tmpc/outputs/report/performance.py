@@ -201,9 +201,9 @@ def _nmpc_reasons(summary: pd.DataFrame, ctx: ReportContext, frame: pd.DataFrame
         f"Merging by log-sum-exp after removal gives {times(get('learned+lse', 'speedup'))}; "
         f"only {pct(get('learned+lse', 'kkt_%'), True)} of merged answers are KKT points of the "
         "full problem, because the merged set is strictly inside the original one (the paper "
-        "states the opposite inclusion; LSE_β ≥ max), which makes merged answers feasible but "
-        "conservative. The non-convex NMPC has several local optima, so objective gaps occur "
-        "both ways (worse_%, better_%)."
+        "states the opposite inclusion; LSE_β ≥ max), which makes merged answers conservative, "
+        f"{_feasibility_claim(frame, k, 'learned+lse')}. The non-convex NMPC has several local "
+        "optima, so objective gaps occur both ways (worse_%, better_%)."
     )
     text += (
         f" GPU: {gpu}."
