@@ -261,9 +261,11 @@ def test_nmpc_feasibility_sentence_follows_the_csv(tmp_path: Path, infeasible: i
     frame.to_csv(results / "nmpc.csv", index=False)
     ctx = ReportContext(Inputs(results, tmp_path / "data"), tmp_path / "figures", tmp_path / "r.md")
     text = "\n".join(nmpc_section(ctx))
+    learned, merged = text.split("Merging by log-sum-exp")
     if infeasible:
-        assert f"with 1 of {len(at_k)} answers **not feasible** for all K obstacles" in text
-        assert "every answer feasible" not in text
+        assert f"with 1 of {len(at_k)} answers **not feasible** for all K obstacles" in learned
+        assert "every answer feasible" not in learned
+        assert "with every answer feasible for all K obstacles" in merged  # those were untouched
     else:
         assert "with every answer feasible for all K obstacles" in text
 
