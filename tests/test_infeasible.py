@@ -7,16 +7,10 @@ suite; the bound is generous (a slow machine is not a hang).
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
+from bounded_case import run_bounded
 
 from tmpc.solvers import SOLVERS
-
-#: Seconds a whole case (interpreter start, imports, both solves) may take.
-HARNESS_TIMEOUT = 120.0
 
 CASE = """
 import json, sys, time
@@ -49,17 +43,6 @@ print(json.dumps(report))
 
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_infeasible_qp_is_reported_in_bounded_time(solver: str) -> None:
-    try:
-        done = subprocess.run(
-            [sys.executable, "-c", CASE, solver],
-            capture_output=True,
-            text=True,
-            timeout=HARNESS_TIMEOUT,
-            check=False,
-        )
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"{solver} did not return within {HARNESS_TIMEOUT:.0f} s on an infeasible QP")
-    assert done.returncode == 0, done.stderr[-2000:]
-    report = json.loads(done.stdout.strip().splitlines()[-1])
+    report = run_bounded(CASE, solver)
     assert report["solve"][0] == "InfeasibleProblemError", report
     assert report["loop"][0] == "InfeasibleProblemError", report

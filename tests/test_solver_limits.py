@@ -15,14 +15,12 @@
 
 from __future__ import annotations
 
-import json
 import math
-import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
+from bounded_case import run_bounded
 
 from tmpc.errors import ConfigError, InfeasibleProblemError, UnboundedProblemError
 from tmpc.qp.program import QP
@@ -285,9 +283,6 @@ def test_qpoases_unbounded_is_unbounded(problem: str) -> None:
 
 # --- the infeasible Crazyflie QP of the ProxQP hang ---------------------------------------
 
-#: Seconds a whole case (interpreter start, imports, every solve) may take.
-HARNESS_TIMEOUT = 120.0
-
 HANG_CASE = """
 import json, sys
 import numpy as np
@@ -318,16 +313,5 @@ print(json.dumps(report))
 @pytest.mark.parametrize("solver", ALL)
 def test_infeasible_crazyflie_qp_returns(solver: str) -> None:
     _require(solver)
-    try:
-        done = subprocess.run(
-            [sys.executable, "-c", HANG_CASE, solver],
-            capture_output=True,
-            text=True,
-            timeout=HARNESS_TIMEOUT,
-            check=False,
-        )
-    except subprocess.TimeoutExpired:
-        pytest.fail(f"{solver} did not return within {HARNESS_TIMEOUT:.0f} s on an infeasible QP")
-    assert done.returncode == 0, done.stderr[-2000:]
-    report = json.loads(done.stdout.strip().splitlines()[-1])
+    report = run_bounded(HANG_CASE, solver)
     assert set(report.values()) == {"InfeasibleProblemError"}, report

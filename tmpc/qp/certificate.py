@@ -17,6 +17,7 @@ A solver's status flag is never trusted alone: :func:`certify` is the check.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -204,9 +205,12 @@ class Certificate:
         values = self._values()
         return all(values[name] <= bound for name, bound in bounds.items())
 
-    @property
+    @functools.cached_property
     def exact(self) -> bool:
-        """True when the residuals hold at the ``exact`` profile (see :data:`PROFILES`)."""
+        """True when the residuals hold at the ``exact`` profile (see :data:`PROFILES`).
+
+        Computed once: the loop asks it of an answer on several paths.
+        """
         return self.holds(PROFILES["exact"])
 
     def _values(self) -> dict[str, float]:
