@@ -5,6 +5,15 @@
 mode: full
 robots: [upkie, crazyflie, atlas]
 
+# The two protocols, each with its own datasets (datasets/<protocol>/<robot>), models
+# (models/<protocol>/<robot>), accuracy rows and sweep blocks. closed_loop is the paper's
+# (θ visited by the MPC along episodes of episode_steps sampling periods from the robot's
+# random initial states; split by episode) and the headline; iid draws θ from the robot's
+# box (generalisation). Each entry holds `tmpc data` settings of that protocol.
+protocols:
+  closed_loop: {episode_steps: 50}
+  iid: {}
+
 data:             # tmpc data
   n: {upkie: 20000, crazyflie: 20000, atlas: 20000}
   seed: 0

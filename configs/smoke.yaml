@@ -3,6 +3,10 @@
 mode: smoke
 robots: [upkie, crazyflie, atlas]
 
+protocols:
+  closed_loop: {episode_steps: 20}
+  iid: {}
+
 data:
   n: {upkie: 400, crazyflie: 400, atlas: 400}
   seed: 0

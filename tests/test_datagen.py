@@ -148,19 +148,46 @@ def test_uncertified_instances_are_reported_never_stored(tmp_path: Path) -> None
 
 
 def test_closed_loop_instances_follow_the_dynamics(tmp_path: Path) -> None:
-    cfg = config(n=50, chunk_size=25, sampler="closed_loop", episode_steps=10)
+    cfg = config(n=50, chunk_size=20, sampler="closed_loop", episode_steps=10)
     generate(TOY, tmp_path / "d", cfg, quiet=True)
     data = load_dataset(tmp_path / "d")
     robot = toy_robot.load()
     assert len(data) == 50
     np.testing.assert_array_equal(data.theta[:, 2], 0.0)  # default reference
-    starts = robot.initial_states(3, chunk_seed(0, 0))
-    np.testing.assert_array_equal(data.theta[[0, 10, 20], :2], starts)
-    episode_starts = {0, 10, 20, 25, 35, 45}  # every 10 steps, restarting at each chunk
+    starts = robot.initial_states(2, chunk_seed(0, 0))  # chunk 0 holds episodes 0 and 1
+    np.testing.assert_array_equal(data.theta[[0, 10], :2], starts)
+    episode_starts = {0, 10, 20, 30, 40}  # every 10 steps; chunks hold whole episodes
     for i in range(49):
         expected = robot.step(data.theta[i, :2], data.z[i, :1])  # θ_{t+1} = step(θ_t, u_0*)
         jump = np.abs(data.theta[i + 1, :2] - expected).max()
         assert (jump > 1e-3) if i + 1 in episode_starts else (jump < 1e-12)
+    assert data.protocol == "closed_loop"
+    np.testing.assert_array_equal(data.episodes, np.arange(50) // 10)
+    np.testing.assert_array_equal(data.steps, np.arange(50) % 10)
+
+
+def test_closed_loop_split_keeps_every_episode_in_one_part(tmp_path: Path) -> None:
+    cfg = config(n=200, chunk_size=20, sampler="closed_loop", episode_steps=10)
+    generate(TOY, tmp_path / "d", cfg, quiet=True)
+    data = load_dataset(tmp_path / "d")
+    split = data.split(0)
+    parts = [set(data.episodes[p].tolist()) for p in (split.train, split.validation, split.test)]
+    assert [len(p) for p in parts] == [14, 2, 4]  # 70/10/20 % of the 20 episodes
+    assert not (parts[0] & parts[1] or parts[0] & parts[2] or parts[1] & parts[2])
+    assert sorted(np.concatenate([split.train, split.validation, split.test])) == list(range(200))
+
+
+def test_closed_loop_chunks_must_hold_whole_episodes() -> None:
+    with pytest.raises(ConfigError, match=r"chunk_size \(25\) must be a multiple of episode_steps"):
+        config(n=50, chunk_size=25, sampler="closed_loop", episode_steps=10)
+
+
+def test_an_iid_split_with_distinct_groups_is_the_instance_split() -> None:
+    from tmpc.datasets.store import split_indices
+
+    plain, grouped = split_indices(97, 3), split_indices(97, 3, groups=np.arange(97) * 2)
+    for part in ("train", "validation", "test"):
+        np.testing.assert_array_equal(getattr(plain, part), getattr(grouped, part))
 
 
 def test_closed_loop_episode_ends_at_an_uncertified_step(tmp_path: Path) -> None:

@@ -81,12 +81,22 @@ def test_stage_settings_are_built_from_the_config_sections(tmp_path: Path) -> No
     assert (sweep.settings.n_instances, sweep.settings.repeats, sweep.settings.warmup) == (10, 1, 1)
     assert sweep.settings.robots == ("upkie", "crazyflie", "atlas")
     assert sweep.settings.data_dir == tmp_path / "datasets" and sweep.settings.quiet
+    assert sweep.settings.protocols == ("closed_loop", "iid")
     data = {i.name: i.settings for i in plan["data"]}
-    assert sorted(data) == ["data-atlas", "data-crazyflie", "data-upkie"]
-    upkie = data["data-upkie"]
-    assert (upkie.robot, upkie.n, upkie.chunk_size) == ("upkie", 400, 200)
-    assert upkie.out == tmp_path / "datasets" / "upkie"
-    assert upkie.card_copy == tmp_path / "results" / "datasets"
+    assert sorted(data) == [
+        f"data-{p}-{r}" for p in ("closed_loop", "iid") for r in ("atlas", "crazyflie", "upkie")
+    ]
+    upkie = data["data-iid-upkie"]
+    assert (upkie.robot, upkie.n, upkie.chunk_size, upkie.sampler) == ("upkie", 400, 200, "random")
+    assert upkie.out == tmp_path / "datasets" / "iid" / "upkie"
+    assert upkie.card_copy == tmp_path / "results" / "datasets" / "iid"
+    closed = data["data-closed_loop-upkie"]
+    assert (closed.sampler, closed.episode_steps) == ("closed_loop", 20)
+    assert closed.out == tmp_path / "datasets" / "closed_loop" / "upkie"
+    train = {i.name: i.settings for i in plan["train"]}
+    assert train["train-closed_loop-atlas"].out == tmp_path / "models" / "closed_loop" / "atlas"
+    (inference,) = plan["inference"]
+    assert inference.settings.model_dir == tmp_path / "models" / "closed_loop"
     (solvers,) = plan["solvers"]
     assert solvers.settings.problems == ("LIPMWALK0", "WHLIPBAL0", "WHLIPBAL1")
     assert all(i.settings.model == "all" and i.settings.epochs == 3 for i in plan["train"])
@@ -100,7 +110,9 @@ def test_stage_settings_are_built_from_the_config_sections(tmp_path: Path) -> No
         ({"sweep": {"n_instanses": 3}}, r"n_instanses; known fields: .*n_instances"),
         ({"closedloop": {"steps": "ten"}}, r"section closedloop.steps must be an integer"),
         ({"data": {"out": "elsewhere"}}, r"out is set by the reproduction itself"),
-        ({"sweeep": {}}, r"unknown key\(s\) sweeep; known keys: mode, robots, data"),
+        ({"sweeep": {}}, r"unknown key\(s\) sweeep; known keys: mode, robots, protocols, data"),
+        ({"protocols": {"replay": {}}}, r"unknown protocol 'replay'; protocols: closed_loop, iid"),
+        ({"protocols": {"iid": {"sampler": "closed_loop"}}}, r"protocol iid uses sampler 'random'"),
         ({"solvers": "all"}, r"section solvers must be a mapping"),
     ],
 )

@@ -2,8 +2,8 @@
 
 ::
 
-    tmpc data --robot crazyflie --n 20000 --seed 0 --out datasets/crazyflie
-    tmpc data --robot upkie --override horizon=30 --sampler closed_loop --out datasets/upkie_cl
+    tmpc data --robot crazyflie --n 20000 --seed 0 --out datasets/iid/crazyflie
+    tmpc data --robot upkie --override horizon=30 --sampler closed_loop --out datasets/closed_loop/upkie_h30
     tmpc data --robot atlas --scheduler tcp://10.0.0.5:8786     # on a Dask cluster
     tmpc data --config configs/data_crazyflie.yaml --workers 2
 
@@ -45,7 +45,9 @@ class DataSettings(GenerationConfig):
         Robot config fields to override (``--override KEY=VALUE``, repeatable,
         e.g. ``horizon=20``; units those of the robot's config).
     out:
-        Dataset folder (default ``data/<robot>``); rerun to resume.
+        Dataset folder (default ``datasets/<protocol>/<robot>``, the protocol
+        ``iid`` for the random sampler and ``closed_loop`` for the closed-loop one);
+        rerun to resume.
     workers:
         Local worker processes (default: all CPU cores).
     scheduler:
@@ -84,7 +86,10 @@ class DataSettings(GenerationConfig):
 def build_request(settings: DataSettings) -> tuple[RobotSpec, GenerationConfig, Path]:
     """The robot spec, generation config and output folder the settings ask for."""
     assert settings.robot is not None  # checked by DataSettings
-    out = settings.out if settings.out is not None else Path("datasets") / settings.robot
+    from tmpc.datasets.spec import protocol_of
+
+    default = Path("datasets") / protocol_of(settings.sampler) / settings.robot
+    out = settings.out if settings.out is not None else default
     return RobotSpec(settings.robot, dict(settings.robot_config)), settings.generation, out
 
 

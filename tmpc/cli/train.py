@@ -2,8 +2,8 @@
 
 ::
 
-    tmpc train --robot crazyflie --model transformer --data datasets/crazyflie \
-        --out models/crazyflie
+    tmpc train --robot crazyflie --model transformer --data datasets/iid/crazyflie \
+        --out models/iid/crazyflie
     tmpc train --robot atlas --model all           # Π^c, Π^w, 5 baselines, 2 naive predictors
 
 Each model goes to its own folder ``<out>/<model>/`` (weights, configs, robot,
@@ -42,9 +42,10 @@ class TrainSettings:
         One of :data:`~tmpc.learn.training.settings.MODELS`, a comma-separated
         list, or ``all`` (Π^c, Π^w, the five baselines and the naive predictors).
     data:
-        Dataset folder (default ``datasets/<robot>``).
+        Dataset folder (default ``datasets/iid/<robot>``).
     out:
-        Models folder, one sub-folder per model (default ``models/<robot>``).
+        Models folder, one sub-folder per model (default ``models/<protocol>/<robot>``,
+        the protocol of the dataset: ``iid`` or ``closed_loop``).
     results:
         Folder of ``accuracy.csv`` and ``accuracy.run.json`` (default: the models
         folder ``out``, so that training your own model never rewrites the
@@ -218,17 +219,26 @@ def train_robot(
     return metas
 
 
+def _protocol(data: Path) -> str:
+    """The protocol of the dataset in ``data`` (from its ``dataset.json``)."""
+    from tmpc.datasets.spec import protocol_of
+    from tmpc.datasets.store import read_meta
+
+    return protocol_of(read_meta(data).get("generation", {}).get("sampler", "random"))
+
+
 def run(settings: TrainSettings) -> int:
     """Entry point of ``tmpc train``."""
     from tmpc.learn.training.fitting import resolve_device
 
     resolve_device(settings.device)  # a bad --device fails before the data is loaded
     config = load_config(settings.config, settings.epochs, settings.robot)
-    out = settings.out or Path("models") / settings.robot
+    data = settings.data or Path("datasets") / "iid" / settings.robot
+    out = settings.out or Path("models") / _protocol(data) / settings.robot
     train_robot(
         settings.robot,
         _models(settings.model),
-        settings.data or Path("datasets") / settings.robot,
+        data,
         out,
         settings.results if settings.results is not None else out,
         config,

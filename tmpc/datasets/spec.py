@@ -17,9 +17,22 @@ from tmpc.errors import ConfigError, SolverNotAvailableError
 from tmpc.qp.certificate import PROFILES
 from tmpc.robots.base import Robot
 
-__all__ = ["GenerationConfig", "RobotSpec", "Sampler"]
+__all__ = ["PROTOCOLS", "GenerationConfig", "RobotSpec", "Sampler", "protocol_of"]
 
 Sampler = Literal["random", "closed_loop"]
+
+#: The two evaluation protocols and the sampler that makes each one's data:
+#: ``closed_loop`` (the paper's: θ visited by the MPC along episodes from random
+#: initial states; split by episode) and ``iid`` (θ drawn i.i.d. from the robot's box).
+PROTOCOLS: dict[str, Sampler] = {"closed_loop": "closed_loop", "iid": "random"}
+
+
+def protocol_of(sampler: str) -> str:
+    """The protocol (``closed_loop`` or ``iid``) of data made by ``sampler``."""
+    for protocol, made_by in PROTOCOLS.items():
+        if made_by == sampler:
+            return protocol
+    raise ConfigError(f"unknown sampler {sampler!r}; samplers: {', '.join(PROTOCOLS.values())}")
 
 
 @dataclass(frozen=True)
@@ -45,7 +58,11 @@ class GenerationConfig:
         Name of the :data:`tmpc.qp.certificate.PROFILES` entry every answer is
         certified at; it also defines the labels (its ``active``/``strong``).
     episode_steps:
-        Closed-loop sampler: MPC steps per episode (sampling periods), > 0.
+        Closed-loop sampler: MPC steps per episode (sampling periods), > 0; it
+        divides ``chunk_size``. Instance ``i`` is step ``i % episode_steps`` of
+        episode ``i // episode_steps``. Longer episodes spend more steps near
+        the target, where no constraint is active: the share of empty active
+        sets grows with it (the dataset card gives the share per step).
     """
 
     n: int = 20000
@@ -64,6 +81,12 @@ class GenerationConfig:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
         if self.sampler not in ("random", "closed_loop"):
             raise ConfigError(f"sampler must be 'random' or 'closed_loop', got {self.sampler!r}")
+        if self.sampler == "closed_loop" and self.chunk_size % self.episode_steps:
+            raise ConfigError(
+                f"closed_loop sampler: chunk_size ({self.chunk_size}) must be a multiple of "
+                f"episode_steps ({self.episode_steps}) so that no episode spans two chunks "
+                "(instance i then belongs to episode i // episode_steps)"
+            )
         if self.tolerances not in PROFILES:
             raise ConfigError(
                 f"tolerances must name a profile ({', '.join(PROFILES)}), got {self.tolerances!r}"

@@ -57,7 +57,7 @@ from tmpc.datasets.chunkfile import (
     write_chunk,
     write_json,
 )
-from tmpc.errors import CorruptDataError, DataNotFoundError
+from tmpc.errors import ConfigError, CorruptDataError, DataNotFoundError
 
 __all__ = [
     "ARRAYS",
@@ -115,18 +115,35 @@ class Split:
 
 
 def split_indices(
-    n: int, seed: int = 0, test_fraction: float = 0.2, validation_fraction: float = 0.1
+    n: int,
+    seed: int = 0,
+    test_fraction: float = 0.2,
+    validation_fraction: float = 0.1,
+    groups: NDArray[np.int64] | None = None,
 ) -> Split:
     """The paper's 80/20 split, with ``validation_fraction`` of all taken from the 80 %.
 
-    Deterministic in ``(n, seed)``; the fractions are of the whole dataset.
+    ``groups`` (``(n,)`` integers, e.g. the episode of each instance) keeps every
+    group in one part: the fractions are then of the groups, and the groups are
+    shuffled instead of the instances. Without it every instance is its own group.
+    Deterministic in ``(n, seed, groups)``; with distinct groups the split is the
+    same as without them.
     """
-    order = np.random.default_rng(seed).permutation(n)
-    n_test = round(n * test_fraction)
-    n_val = round(n * validation_fraction)
-    test = np.sort(order[:n_test])
-    validation = np.sort(order[n_test : n_test + n_val])
-    train = np.sort(order[n_test + n_val :])
+    if groups is None:
+        labels, members = np.arange(n), None
+    else:
+        groups = np.asarray(groups)
+        if groups.shape != (n,):
+            raise ConfigError(f"split_indices: groups has shape {groups.shape}, expected ({n},)")
+        labels, members = np.unique(groups, return_inverse=True)
+    order = np.random.default_rng(seed).permutation(labels.size)
+    n_test = round(labels.size * test_fraction)
+    n_val = round(labels.size * validation_fraction)
+    parts = (order[:n_test], order[n_test : n_test + n_val], order[n_test + n_val :])
+    if members is None:
+        test, validation, train = (np.sort(part) for part in parts)
+    else:
+        test, validation, train = (np.flatnonzero(np.isin(members, part)) for part in parts)
     return Split(train, validation, test)
 
 
@@ -177,9 +194,32 @@ class Dataset:
         digest.update(self.robot.encode())
         return digest.hexdigest()[:16]
 
+    @property
+    def protocol(self) -> str:
+        """``closed_loop`` or ``iid``: the protocol of the sampler that made the data."""
+        from tmpc.datasets.spec import protocol_of
+
+        return protocol_of(self.meta.get("generation", {}).get("sampler", "random"))
+
+    @property
+    def episodes(self) -> NDArray[np.int64]:
+        """``(N,)`` episode of each instance (closed loop: ``index // episode_steps``;
+        i.i.d.: the instance's own index, every instance its own episode)."""
+        if self.protocol != "closed_loop":
+            return self.index
+        return self.index // int(self.meta["generation"]["episode_steps"])
+
+    @property
+    def steps(self) -> NDArray[np.int64]:
+        """``(N,)`` time step of each instance within its episode (0 for i.i.d. data)."""
+        if self.protocol != "closed_loop":
+            return np.zeros_like(self.index)
+        return self.index % int(self.meta["generation"]["episode_steps"])
+
     def split(self, seed: int = 0) -> Split:
-        """The 80/20 train/test split (validation 10 % of all, from the train part)."""
-        return split_indices(len(self), seed)
+        """The 80/20 train/test split (validation 10 % of all, from the train part), by
+        episode: a closed-loop episode lies wholly in one part."""
+        return split_indices(len(self), seed, groups=self.episodes)
 
     def subset(self, rows: NDArray[np.int64]) -> Dataset:
         """The instances ``rows`` (positions in this dataset) as a new Dataset."""

@@ -29,14 +29,20 @@ END_TO_END = ("full_warm", "full_hot", "tmpc", "oracle", "kkt", "kkt_hot")
 
 
 def speedup_table(sweep: pd.DataFrame) -> pd.DataFrame:
-    """One row per (robot, solver) with mean/median times, α, speedups and the paper's."""
+    """One row per (protocol, robot, solver) with mean/median times, α, speedups and the
+    paper's (a sweep without a ``protocol`` column counts as ``iid``)."""
+    if "protocol" not in sweep.columns:
+        sweep = sweep.assign(protocol="iid")
     rows = []
-    for (robot, solver), block in sweep.groupby(["robot", "solver"], sort=False):
+    keys = ["protocol", "robot", "solver"]
+    for (protocol, robot, solver), block in sweep.groupby(keys, sort=False):
         by_method = {method: frame for method, frame in block.groupby("method")}
         full = by_method.get("full")
         if full is None:
             continue
-        row: dict[str, object] = {"robot": robot, "solver": solver, "n": len(full)}
+        row: dict[str, object] = {
+            "protocol": protocol, "robot": robot, "solver": solver, "n": len(full)
+        }  # fmt: skip
         for method, frame in by_method.items():
             row[f"mean_{method}"] = frame["time"].mean()
             row[f"median_{method}"] = frame["time"].median()
@@ -68,7 +74,7 @@ def speedup_table(sweep: pd.DataFrame) -> pd.DataFrame:
 
 #: Column of ``speedups.csv`` → heading of the printed table, in the printed order.
 TABLE_HEADINGS = {
-    "robot": "robot", "solver": "solver", "mean_full": "full ms", "mean_tmpc": "tmpc ms",
+    "protocol": "protocol", "robot": "robot", "solver": "solver", "mean_full": "full ms", "mean_tmpc": "tmpc ms",
     "mean_oracle": "oracle ms", "alpha": "alpha", "speedup_tmpc_paper": "x paper-formula",
     "paper_speedup": "x paper", "speedup_tmpc": "x end-to-end", "speedup_oracle": "x oracle",
     "speedup_kkt": "x kkt", "speedup_kkt_hot": "x kkt hot",
@@ -79,7 +85,7 @@ def _cell(column: str, value: Any) -> str:
     """A table cell: names as they are, mean times in ms and α to 3 decimals, ratios to 2."""
     if pd.isna(value):
         return "-"
-    if column in ("robot", "solver"):
+    if column in ("protocol", "robot", "solver"):
         return str(value)
     if column.startswith("mean_"):
         return f"{float(value) * 1e3:.3f}"

@@ -46,21 +46,21 @@ def run_sweep(config: SweepSettings) -> pd.DataFrame:
     parts.mkdir(parents=True, exist_ok=True)
     key = config.key()
     frames = []
-    for robot in config.robots:
-        for solver in config.solvers:
-            path = parts / f"{robot}__{solver}.csv"
-            stamp = path.with_suffix(".json")
-            if path.exists() and stamp.exists() and json.loads(stamp.read_text()).get("key") == key:
-                frames.append(pd.read_csv(path))
-                continue
-            start = time.perf_counter()
-            frame = run_block(config, robot, solver)
-            frame.to_csv(path.with_suffix(".tmp"), index=False)
-            path.with_suffix(".tmp").replace(path)
-            stamp.write_text(json.dumps({"key": key, "seconds": time.perf_counter() - start}))
-            frames.append(frame)
-            if not config.quiet:
-                print(_block_summary(frame))
+    blocks = [(p, r, s) for p in config.protocols for r in config.robots for s in config.solvers]
+    for protocol, robot, solver in blocks:
+        path = parts / f"{protocol}__{robot}__{solver}.csv"
+        stamp = path.with_suffix(".json")
+        if path.exists() and stamp.exists() and json.loads(stamp.read_text()).get("key") == key:
+            frames.append(pd.read_csv(path))
+            continue
+        start = time.perf_counter()
+        frame = run_block(config, robot, solver, protocol)
+        frame.to_csv(path.with_suffix(".tmp"), index=False)
+        path.with_suffix(".tmp").replace(path)
+        stamp.write_text(json.dumps({"key": key, "seconds": time.perf_counter() - start}))
+        frames.append(frame)
+        if not config.quiet:
+            print(_block_summary(frame))
     sweep = pd.concat(frames, ignore_index=True)
     sweep.to_csv(out / "sweep.csv", index=False)
     table = speedup_table(sweep)

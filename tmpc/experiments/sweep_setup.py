@@ -32,7 +32,7 @@ __all__ = ["PROTOCOL", "BlockContext", "SweepSettings", "block_context", "freque
 PROTOCOL = 3
 
 #: Fields a stored block does not depend on (which blocks, where they go, what is printed).
-_NOT_IN_KEY = ("robots", "solvers", "out", "quiet")
+_NOT_IN_KEY = ("robots", "solvers", "protocols", "out", "quiet")
 
 
 @dataclass(frozen=True)
@@ -49,8 +49,14 @@ class SweepSettings(RobotBenchSettings):
         Timed repetitions per (instance, method); the median is kept.
     warmup:
         Untimed instances solved with every method first.
+    protocols:
+        Protocols measured (:data:`~tmpc.datasets.spec.PROTOCOLS`), each on its own
+        datasets and models: ``<data_dir>/<protocol>/<robot>`` and
+        ``<model_dir>/<protocol>/<robot>``. On closed-loop data the instances are
+        whole test episodes, in time order.
     data_dir:
-        Folder holding one dataset folder per robot (``<data_dir>/<robot>``).
+        Folder holding one dataset folder per protocol and robot
+        (``<data_dir>/<protocol>/<robot>``).
     split_seed:
         Seed of the dataset's train/test split (must match training).
     max_repair_rounds:
@@ -62,6 +68,7 @@ class SweepSettings(RobotBenchSettings):
     """
 
     solvers: tuple[str, ...] = SOLVERS
+    protocols: tuple[str, ...] = ("closed_loop", "iid")
     n_instances: int = 500
     repeats: int = 3
     warmup: int = 10
@@ -72,8 +79,15 @@ class SweepSettings(RobotBenchSettings):
     quiet: bool = False
 
     def __post_init__(self) -> None:
+        from tmpc.datasets.spec import PROTOCOLS
+
         if self.n_instances <= 0 or self.repeats <= 0 or self.warmup < 0:
             raise ConfigError("n_instances and repeats must be > 0 and warmup >= 0")
+        unknown = [p for p in self.protocols if p not in PROTOCOLS]
+        if unknown or not self.protocols:
+            raise ConfigError(
+                f"protocols must be among {', '.join(PROTOCOLS)}, got {list(self.protocols)}"
+            )
 
     def key(self) -> str:
         """Hash of everything a stored (robot, solver) block depends on."""
@@ -99,17 +113,25 @@ class BlockContext:
     analytic_hot: Any = None
 
 
-def block_context(config: SweepSettings, robot_name: str, solver: str) -> BlockContext:
+def block_context(
+    config: SweepSettings, robot_name: str, solver: str, protocol: str
+) -> BlockContext:
     """The test instances of one robot and the controllers every method runs on them."""
     from tmpc.control.loop import PipelineConfig, TransformerMPC
+    from tmpc.datasets.spec import PROTOCOLS
     from tmpc.datasets.store import load_dataset
     from tmpc.learn.predictor import OraclePredictor
 
-    dataset = load_dataset(config.data_dir / robot_name)
+    dataset = load_dataset(config.data_dir / protocol / robot_name)
+    if dataset.protocol != protocol:
+        raise ConfigError(
+            f"{dataset.path} holds {dataset.protocol} data, not {protocol}; regenerate it with "
+            f"`tmpc data --robot {robot_name} --sampler {PROTOCOLS[protocol]}`"
+        )
     test = dataset.split(config.split_seed).test[: config.n_instances]
     if test.size == 0:
         raise DataNotFoundError(f"the test split of {dataset.path} is empty")
-    model_path = config.model_dir / robot_name
+    model_path = config.model_dir / protocol / robot_name
     pipeline = TransformerMPC.load(
         model_path, solver=solver, max_repair_rounds=config.max_repair_rounds
     )

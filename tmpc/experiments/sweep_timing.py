@@ -217,21 +217,22 @@ def instance_rows(ctx: BlockContext, i: int, repeats: int) -> list[dict[str, Any
     ]
 
 
-def run_block(config: SweepSettings, robot: str, solver: str) -> pd.DataFrame:
-    """Every method on every test instance for one (robot, solver)."""
+def run_block(config: SweepSettings, robot: str, solver: str, protocol: str) -> pd.DataFrame:
+    """Every method on every test instance for one (protocol, robot, solver)."""
     from tqdm import tqdm
 
-    ctx = block_context(config, robot, solver)
+    ctx = block_context(config, robot, solver, protocol)
     n = ctx.thetas.shape[0]
     with single_thread():
         for i in range(min(config.warmup, n)):
             instance_rows(ctx, i, 1)
         rows = []
-        for i in tqdm(range(n), desc=f"{robot}/{solver}", disable=config.quiet, leave=False):
+        for i in tqdm(range(n), desc=f"{protocol}/{robot}/{solver}", disable=config.quiet, leave=False):
             rows.extend(instance_rows(ctx, i, config.repeats))
     frame = pd.DataFrame(rows)
     frame.insert(0, "solver", solver)
     frame.insert(0, "robot", robot)
+    frame.insert(0, "protocol", protocol)
     frame["m"] = ctx.pipeline.qp.m
     frame["n"] = ctx.pipeline.qp.n
     frame["dataset"] = ctx.fingerprint
