@@ -61,7 +61,7 @@ def test_accuracy_csv_merges_by_key(tmp_path) -> None:
     write_accuracy_csv([row], path)
     write_accuracy_csv([{**row, "exact_accuracy": 0.2}, {**row, "model": "n"}], path)
     lines = path.read_text().splitlines()
-    assert len(lines) == 3 and "0.2" in lines[1] and lines[2].startswith("r,n,")
+    assert len(lines) == 3 and "0.2" in lines[1] and lines[2].startswith("iid,r,n,")
 
 
 def test_standardizer_and_constant_columns() -> None:

@@ -3,7 +3,8 @@
 ::
 
     tmpc data --robot crazyflie --n 20000 --seed 0 --out datasets/iid/crazyflie
-    tmpc data --robot upkie --override horizon=30 --sampler closed_loop --out datasets/closed_loop/upkie_h30
+    tmpc data --robot upkie --override horizon=30 --sampler closed_loop \
+        --out datasets/closed_loop/upkie_h30
     tmpc data --robot atlas --scheduler tcp://10.0.0.5:8786     # on a Dask cluster
     tmpc data --config configs/data_crazyflie.yaml --workers 2
 

@@ -183,12 +183,15 @@ def train_robot(
 ) -> list[dict[str, Any]]:
     """Train ``models`` on the dataset ``data``; save under ``out``; merge the accuracy CSV.
 
-    A model whose folder is already :func:`up_to_date` is reused (its metrics
-    still enter the CSV) unless ``retrain``.
+    A model whose folder is already :func:`up_to_date` is reused unless
+    ``retrain``. The CSV rows are scored by the saved (deployed) predictors on
+    the test split (:mod:`tmpc.learn.training.evaluation`), with the ``previous_shifted``
+    baseline for closed-loop data.
     """
     from tmpc.datasets.store import load_dataset
     from tmpc.learn.metrics import write_accuracy_csv
-    from tmpc.learn.training.suite import accuracy_rows, train_model
+    from tmpc.learn.training.evaluation import model_rows, previous_shifted_rows
+    from tmpc.learn.training.suite import train_model
     from tmpc.learn.training.training_data import TrainingData
     from tmpc.provenance import run_info
 
@@ -211,8 +214,9 @@ def train_robot(
             print(f"{_summary(meta)} (up to date in {out / name}, reused)", flush=True)
         metas.append(meta)
         if results is not None and meta["kind"] != "warmstart":
-            write_accuracy_csv(accuracy_rows(meta), results / "accuracy.csv")
+            write_accuracy_csv(model_rows(meta, training, out / name), results / "accuracy.csv")
     if results is not None:
+        write_accuracy_csv(previous_shifted_rows(training), results / "accuracy.csv")
         results.mkdir(parents=True, exist_ok=True)
         info = run_info(config, command="tmpc train", robot=robot, models=models, seed=seed)
         (results / "accuracy.run.json").write_text(json.dumps(info, indent=2, default=str) + "\n")

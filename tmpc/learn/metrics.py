@@ -42,6 +42,7 @@ __all__ = [
 
 #: Columns of ``results/accuracy.csv`` (one row per robot, model, threshold kind).
 ACCURACY_COLUMNS = (
+    "protocol",
     "robot",
     "model",
     "threshold_kind",
@@ -58,6 +59,10 @@ ACCURACY_COLUMNS = (
     "reduction",
     "mean_predicted_active",
     "mean_true_active",
+    "exact_accuracy_nonempty",
+    "exact_accuracy_unseen",
+    "share_nonempty",
+    "share_unseen",
     "dataset_fingerprint",
 )
 
@@ -146,15 +151,21 @@ def warm_start_metrics(
 
 
 def write_accuracy_csv(rows: Iterable[Mapping[str, Any]], path: Path | str) -> Path:
-    """Merge ``rows`` into the tidy CSV at ``path`` (same robot/model/kind: replaced)."""
+    """Merge ``rows`` into the tidy CSV at ``path`` (same protocol/robot/model/kind: replaced).
+
+    Rows without a ``protocol`` (and those of a CSV written before the column)
+    count as ``iid``.
+    """
     path = Path(path)
-    key = ("robot", "model", "threshold_kind")
+    key = ("protocol", "robot", "model", "threshold_kind")
     merged: dict[tuple[str, ...], dict[str, Any]] = {}
     if path.exists():
         with path.open(newline="") as handle:
             for old in csv.DictReader(handle):
+                old.setdefault("protocol", "iid")
                 merged[tuple(old[k] for k in key)] = dict(old)
     for new in rows:
+        new = {"protocol": "iid", **new}
         merged[tuple(str(new[k]) for k in key)] = {c: new.get(c, "") for c in ACCURACY_COLUMNS}
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as handle:
