@@ -69,7 +69,7 @@ def qpoases_extension() -> Pybind11Extension:
 def kernels_extension() -> Pybind11Extension:
     return Pybind11Extension(
         "tmpc.qp._kernels",
-        ["tmpc/qp/kernels_ext.cpp"],
+        ["tmpc/qp/kernels_ext.cpp", "tmpc/qp/range_space_ext.cpp"],
         extra_compile_args=["-O3", "-fopenmp-simd"],
         cxx_std=17,
     )

@@ -38,5 +38,20 @@ closedloop:       # tmpc bench closedloop
   steps: 100
   seed: 7
 
+accounting:       # tmpc bench accounting (condensed and sparse forms, the oracle's ceiling)
+  protocols: [closed_loop]
+  n_instances: 100
+  repeats: 3
+  warmup: 10
+  split_seed: 0
+
+step:             # tmpc bench step (one certified MPC step per call, round-robin)
+  protocols: [closed_loop, iid, closed_loop_switch]
+  n_instances: 500
+  repeats: 3
+  warmup: 10
+  seed: 0
+  switch_period: 2.0
+
 nmpc:             # tmpc bench nmpc
   config: configs/nmpc.yaml

@@ -35,5 +35,19 @@ closedloop:
   steps: 10
   seed: 7
 
+accounting:
+  protocols: [closed_loop]
+  n_instances: 10
+  repeats: 1
+  warmup: 1
+  split_seed: 0
+
+step:
+  protocols: [closed_loop, iid, closed_loop_switch]
+  n_instances: 20
+  repeats: 1
+  warmup: 2
+  switch_period: 0.5
+
 nmpc:
   config: configs/nmpc_smoke.yaml

@@ -241,6 +241,35 @@ def card(robot: str) -> dict:
     }
 
 
+def step_frame() -> pd.DataFrame:
+    """``step.csv`` of ``tmpc bench step``: every robot × stream × segment × method."""
+    methods = ("daqp_lean_hot", "daqp_lean_cold", "daqp_hot", "qpoases_hot", "tinympc",
+               "tmpc_step", "tmpc_step_transformer_only")  # fmt: skip
+    streams = [("closed_loop", "all"), ("iid", "all"), ("closed_loop_switch", "all"),
+               ("closed_loop_switch", "switch"), ("closed_loop_switch", "track")]  # fmt: skip
+    rows = []
+    for r, robot in enumerate(ROBOTS):
+        for protocol, segment in streams:
+            if protocol == "closed_loop_switch" and robot == "atlas":
+                continue  # no reference in θ
+            for k, method in enumerate(methods):
+                if method == "tinympc" and robot != "crazyflie":
+                    continue
+                tmpc = method.startswith("tmpc")
+                median = (4.0 if method == "tmpc_step" else 20.0 + 10 * k) * (1 + r)
+                rows.append({
+                    "robot": robot, "protocol": protocol, "segment": segment, "method": method,
+                    "n": 500, "calls": 1500, "median_us": median, "p99_us": 3 * median,
+                    "mean_us": 1.2 * median, "certified": 0.0 if method == "tinympc" else 1.0,
+                    "max_dz": 0.1 if method == "tinympc" else 1e-12,
+                    "median_iterations": np.nan if tmpc else 3.0,
+                    "share_previous": (0.95 if method == "tmpc_step" else 0.0) if tmpc else np.nan,
+                    "share_predicted": (0.04 if method == "tmpc_step" else 0.9) if tmpc else np.nan,
+                    "share_fallback": (0.01 if method == "tmpc_step" else 0.1) if tmpc else np.nan,
+                })  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def write_results(folder: Path, data: Path | None = None) -> Path:
     """Every input of the figures and the report into ``folder`` (cards into ``data``)."""
     from tmpc.experiments.speedups import speedup_table
@@ -256,6 +285,7 @@ def write_results(folder: Path, data: Path | None = None) -> Path:
     nmpc_frame().to_csv(folder / "nmpc.csv", index=False)
     inference_frame().to_csv(folder / "inference.csv", index=False)
     solvers_frame().to_csv(folder / "solvers.csv", index=False)
+    step_frame().to_csv(folder / "step.csv", index=False)
     for run in ("sweep_run", "closed_loop_run", "nmpc_run"):
         write_run_info(folder / run, {"fixture": True})
     (folder / "reproduce_time.json").write_text(json.dumps({"seconds": 1234.5, "mode": "full"}))

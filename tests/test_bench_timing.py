@@ -9,13 +9,17 @@ from tmpc.experiments.clock import median_time, single_thread
 
 
 class FakeClock:
-    """``time.perf_counter`` under test control: each call's duration is scripted."""
+    """``time.perf_counter`` (seconds; :meth:`ns`: ``perf_counter_ns``) under test control:
+    each call's duration is scripted."""
 
     def __init__(self) -> None:
         self.now = 0.0
 
     def __call__(self) -> float:
         return self.now
+
+    def ns(self) -> int:
+        return round(self.now * 1e9)
 
 
 def test_median_time_returns_the_result_of_the_median_call(monkeypatch) -> None:

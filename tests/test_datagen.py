@@ -177,6 +177,20 @@ def test_closed_loop_split_keeps_every_episode_in_one_part(tmp_path: Path) -> No
     assert sorted(np.concatenate([split.train, split.validation, split.test])) == list(range(200))
 
 
+def test_the_card_gives_the_empty_share_of_shorter_episodes(tmp_path: Path) -> None:
+    from tmpc.datasets.card import build_card
+
+    cfg = config(n=200, chunk_size=20, sampler="closed_loop", episode_steps=10)
+    generate(TOY, tmp_path / "d", cfg, quiet=True)
+    data, episodes = load_dataset(tmp_path / "d"), build_card(tmp_path / "d")["episodes"]
+    assert (episodes["episode_steps"], episodes["episodes"]) == (10, 20)
+    shares = episodes["empty_share_if_steps"]
+    assert list(shares) == ["1", "5", "10"]
+    empty = ~data.active.any(axis=1)
+    assert shares["10"] == pytest.approx(empty.mean())
+    assert shares["1"] == pytest.approx(empty[data.steps == 0].mean())
+
+
 def test_closed_loop_chunks_must_hold_whole_episodes() -> None:
     with pytest.raises(ConfigError, match=r"chunk_size \(25\) must be a multiple of episode_steps"):
         config(n=50, chunk_size=25, sampler="closed_loop", episode_steps=10)

@@ -27,6 +27,9 @@ EXPECTED = [
     "closed_loop_crazyflie",
     "closed_loop_atlas",
     "time_breakdown",
+    "latency",
+    "pipeline",
+    "step",
 ]
 
 
@@ -53,7 +56,8 @@ def test_every_figure_is_written_as_png_and_pdf(drawn: tuple[Path, object]) -> N
 
 def test_missing_inputs_are_skipped_with_a_note(tmp_path: Path) -> None:
     result = draw_all(Inputs(tmp_path / "results", tmp_path / "data"), tmp_path / "figures")
-    assert result.paths == []
+    # Only the pipeline diagram needs no input.
+    assert sorted({p.stem for p in result.paths}) == ["pipeline"]
     text = "\n".join(result.notes)
     for name in ("speedups.csv", "accuracy.csv", "closed_loop.csv", "sweep.csv"):
         assert name in text
@@ -66,7 +70,7 @@ def test_only_the_inputs_present_are_drawn(tmp_path: Path) -> None:
     closed_loop_frame().to_csv(results / "closed_loop.csv", index=False)
     result = draw_all(Inputs(results, tmp_path / "data"), tmp_path / "figures")
     stems = sorted({p.stem for p in result.paths})
-    assert stems == ["closed_loop_atlas", "closed_loop_crazyflie", "closed_loop_upkie"]
+    assert stems == ["closed_loop_atlas", "closed_loop_crazyflie", "closed_loop_upkie", "pipeline"]
     assert any("speedups.csv" in n for n in result.notes)
 
 
@@ -107,6 +111,11 @@ def test_speedup_labels_and_stems() -> None:
     assert speedup_label(float("nan")) == ""
     assert stem("times", "crazyflie") == "fig4_times_crazyflie"
     assert stem("closed_loop", "atlas") == "closed_loop_atlas"
+    assert (stem("latency"), stem("pipeline")) == ("latency", "pipeline")
+    with pytest.raises(ValueError, match="per robot"):
+        stem("times")
+    with pytest.raises(ValueError, match="unknown figure kind 'nope'"):
+        stem("nope")
 
 
 def test_moving_states_picks_the_largest_ranges() -> None:

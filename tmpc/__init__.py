@@ -8,7 +8,9 @@ module path (see the README's architecture section for the layers)::
     robot = tmpc.load_robot("crazyflie")
     qp = robot.qp.instantiate(robot.sample(1, seed=0)[0])
     solution = tmpc.solve(qp, "daqp")             # certified by its KKT residuals
-    controller = tmpc.TransformerMPC.load("models/crazyflie", solver="daqp")
+    controller = tmpc.TransformerMPC.load("models/closed_loop/crazyflie", solver="daqp")
+    step = tmpc.StepController.load("models/closed_loop/crazyflie")  # the certified fast step
+    u, candidate = step.step(robot.sample(1, seed=1)[0])
 
 * problem: :class:`QP`, :class:`ParametricQP`, :func:`certify` (:class:`Certificate`,
   :class:`Tolerances`), :class:`LinearMPC`;
@@ -16,7 +18,8 @@ module path (see the README's architecture section for the layers)::
 * solvers: :func:`solve` over :data:`SOLVERS` (and :func:`available_solvers`),
   returning a :class:`Solution`; :class:`WarmStart`;
 * control: :class:`TransformerMPC` (predict → reduce → solve → verify → repair → full),
-  :class:`PipelineConfig`, :class:`Result`;
+  :class:`PipelineConfig`, :class:`Result`; :class:`StepController` (one exact MPC
+  step per call: previous shifted set → prediction → hot DAQP, every answer certified);
 * the errors, all subclasses of :class:`TmpcError`.
 
 Imports are lazy: ``import tmpc`` loads neither a solver backend nor PyTorch.
@@ -48,6 +51,7 @@ from tmpc.errors import (
 
 if TYPE_CHECKING:
     from tmpc.control.loop import TransformerMPC
+    from tmpc.control.step import StepController
     from tmpc.control.types import PipelineConfig, Result
     from tmpc.mpc.linear_mpc import LinearMPC
     from tmpc.qp.certificate import Certificate, Tolerances, certify
@@ -71,6 +75,7 @@ _HOMES: dict[str, tuple[str, ...]] = {
     "tmpc.robots": ("ROBOTS", "load_robot"),
     "tmpc.solvers": ("SOLVERS", "available_solvers", "solve"),
     "tmpc.control.loop": ("TransformerMPC",),
+    "tmpc.control.step": ("StepController",),
     "tmpc.control.types": ("PipelineConfig", "Result"),
 }
 _LAZY = {name: module for module, names in _HOMES.items() for name in names}
@@ -98,6 +103,7 @@ __all__ = [
     "SolverError",
     "SolverFailedError",
     "SolverNotAvailableError",
+    "StepController",
     "TmpcError",
     "Tolerances",
     "TransformerMPC",

@@ -1,7 +1,10 @@
 """What every output folder records: config, git commit, versions, machine.
 
 :func:`run_info` gathers it; :func:`write_run_info` writes ``run.json`` into a
-results, dataset or model folder.
+results, dataset or model folder. Committed files carry no machine paths:
+every path in a run record is written by :func:`portable_path` (relative to the
+repository root when inside it, else only its last component), through
+:func:`relative_paths`.
 """
 
 from __future__ import annotations
@@ -11,13 +14,23 @@ import json
 import os
 import platform
 import subprocess
+from collections.abc import Mapping
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 from tmpc.config import REPO_ROOT, to_dict
 
-__all__ = ["PACKAGES", "cpu_model", "git_commit", "package_versions", "run_info", "write_run_info"]
+__all__ = [
+    "PACKAGES",
+    "cpu_model",
+    "git_commit",
+    "package_versions",
+    "portable_path",
+    "relative_paths",
+    "run_info",
+    "write_run_info",
+]
 
 #: Distributions whose versions every run records.
 PACKAGES = (
@@ -90,8 +103,46 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
+def portable_path(path: Path | str, root: Path = REPO_ROOT) -> str:
+    """``path`` as written into a committed file: never absolute.
+
+    A relative path is kept as it is; an absolute one inside ``root`` (the
+    repository by default) becomes relative to it; any other absolute path
+    keeps only its last component (``/tmp/x/results`` → ``results``). POSIX
+    separators throughout.
+    """
+    path = Path(path)
+    if not path.is_absolute():
+        return path.as_posix()
+    resolved, base = path.resolve(), root.resolve()
+    if resolved == base:
+        return "."
+    if resolved.is_relative_to(base):
+        return resolved.relative_to(base).as_posix()
+    return path.name or "."
+
+
+def relative_paths(value: Any, root: Path = REPO_ROOT) -> Any:
+    """``value`` with every path in it made portable (:func:`portable_path`).
+
+    Recurses into mappings, lists and tuples (tuples become lists); a
+    :class:`~pathlib.Path` or a string holding an absolute path is replaced,
+    everything else is kept.
+    """
+    if isinstance(value, Path) or (isinstance(value, str) and os.path.isabs(value)):
+        return portable_path(value, root)
+    if isinstance(value, Mapping):
+        return {key: relative_paths(item, root) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [relative_paths(item, root) for item in value]
+    return value
+
+
 def run_info(config: Any = None, **extra: Any) -> dict[str, Any]:
-    """Config, commit, versions, CPU, cores, Python and date of this run."""
+    """Config, commit, versions, CPU, cores, Python and date of this run.
+
+    Paths in ``config`` and ``extra`` are written portably (:func:`relative_paths`).
+    """
     info: dict[str, Any] = {
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "git_commit": git_commit(),
@@ -102,8 +153,8 @@ def run_info(config: Any = None, **extra: Any) -> dict[str, Any]:
         "packages": package_versions(),
     }
     if config is not None:
-        info["config"] = to_dict(config) if not isinstance(config, dict) else config
-    info.update(extra)
+        info["config"] = relative_paths(to_dict(config) if not isinstance(config, dict) else config)
+    info.update(relative_paths(extra))
     return info
 
 

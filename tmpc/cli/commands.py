@@ -17,6 +17,8 @@ command                  settings
 ``tmpc bench solvers``   :class:`tmpc.experiments.conformance.SolversSettings`
 ``tmpc bench inference`` :class:`tmpc.experiments.inference.InferenceSettings`
 ``tmpc bench sweep``     :class:`tmpc.experiments.sweep_setup.SweepSettings`
+``tmpc bench accounting`` :class:`tmpc.experiments.accounting.AccountingSettings`
+``tmpc bench step``      :class:`tmpc.experiments.step_bench.StepSettings`
 ``tmpc bench closedloop`` :class:`tmpc.experiments.closed_loop.ClosedLoopSettings`
 ``tmpc bench nmpc``      :class:`tmpc.experiments.nmpc.NMPCBenchSettings`
 ``tmpc figures``         :class:`tmpc.cli.publish.FiguresSettings`
@@ -132,6 +134,18 @@ COMMANDS: dict[tuple[str, ...], Command] = {
         "7 solvers x 3 robots: full vs TransformerMPC",
         aliases={"n_instances": ("--n",), **_MODELS, **_DATA},
         settings_flags=("--settings", "--config"),
+    ),
+    ("bench", "accounting"): Command(
+        "tmpc.experiments.accounting",
+        "AccountingSettings",
+        "the paper's accounting (solver time only) on the condensed and sparse QP, with the oracle",
+        aliases={"n_instances": ("--n",), **_MODELS, **_DATA},
+    ),
+    ("bench", "step"): Command(
+        "tmpc.experiments.step_bench",
+        "StepSettings",
+        "one certified MPC step: tmpc vs lean hot-started DAQP, qpOASES, TinyMPC",
+        aliases={"n_instances": ("--n",), **_MODELS, **_DATA},
     ),
     ("bench", "closedloop"): Command(
         "tmpc.experiments.closed_loop",

@@ -14,6 +14,8 @@ inference      ``tmpc bench inference``
 solvers        ``tmpc bench solvers`` (qpbenchmark conformance)
 sweep          ``tmpc bench sweep`` (7 solvers × 3 robots)
 closedloop     ``tmpc bench closedloop``
+accounting     ``tmpc bench accounting`` (paper accounting, condensed and sparse forms)
+step           ``tmpc bench step`` (the certified step against lean DAQP and the rest)
 nmpc           ``tmpc bench nmpc``
 figures        ``tmpc figures``
 report         ``tmpc report``

@@ -5,5 +5,8 @@
 * :mod:`~tmpc.control.reduced` — the reduced QP: reduce, solve, verify, repair;
 * :mod:`~tmpc.control.polishing` — exact vertices of non-active-set answers;
 * :mod:`~tmpc.control.loop` — :class:`TransformerMPC`: predict → reduce → solve → verify →
-  repair → full.
+  repair → full;
+* :mod:`~tmpc.control.step` — :class:`StepController`: the lean certified step
+  ``u, status = step(θ)`` (previous set shifted → prediction → DAQP hot, one compiled call);
+* :mod:`~tmpc.control.daqp_hot` — :class:`HotDaqp`, the step's DAQP fallback.
 """

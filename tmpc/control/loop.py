@@ -250,7 +250,7 @@ class TransformerMPC:
             certificate = certify(qp, solution.x, solution.y, self.tolerances, y_eq=solution.y_eq)
             if certificate.optimal:
                 answer = Answer(solution.x, solution.y, solution.y_eq, certificate)
-        timing.full = time.perf_counter() - start
+        timing.full += time.perf_counter() - start
         if answer is not None and not self.adapter.exact_hot:
             # qpOASES' hot start can end at its regularised Hessian's optimum (|Δz| ~ 1e-4
             # on Atlas, yet certified): polish to the exact KKT point, kept if it certifies.
@@ -335,7 +335,7 @@ class TransformerMPC:
         if theta.shape != (self.qp.n_params,):
             return None  # instantiate explains the shape error
         fused = self._analytic.certified(theta, active, self.tolerances)
-        timing.solve = time.perf_counter() - start
+        timing.solve += time.perf_counter() - start
         if fused is None:
             return None
         x, y, q, h, certificate = fused
@@ -351,13 +351,14 @@ class TransformerMPC:
         start = time.perf_counter()
         active = prediction.likely
         candidate = self._analytic.solve(theta, active, qp)
-        timing.solve = time.perf_counter() - start
+        # += : a cached attempt that declined (no map for the set) stays counted
+        timing.solve += time.perf_counter() - start
         if candidate is None:
             return None
         start = time.perf_counter()
         x, y, y_eq = candidate
         certificate = certify(qp, x, y, self.tolerances, y_eq=y_eq)
-        timing.verify = time.perf_counter() - start
+        timing.verify += time.perf_counter() - start
         if not (certificate.optimal and certificate.exact):  # the right set's KKT point is exact
             return None
         return _analytic_attempt(Answer(x, y, y_eq, certificate, True), active, timing)

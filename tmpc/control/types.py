@@ -258,7 +258,8 @@ class Timing:
         For a set whose solution map is cached, the analytic path is one
         compiled call that also builds ``q(θ), h(θ)`` and computes the
         certificate's residuals: its whole cost is counted here (``build`` and
-        ``verify`` stay 0 when it is accepted).
+        ``verify`` stay 0 when it is accepted). Every attempt adds to it: a cached
+        call that declined stays counted with the KKT solve or reduced solve after it.
     verify:
         Certifying the first reduced answer against the original QP.
     repair:

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tmpc.datasets.store import load_arrays, load_dataset, read_chunk_logs, write_json
-from tmpc.provenance import run_info
+from tmpc.provenance import portable_path, relative_paths, run_info
 
 __all__ = ["active_set_statistics", "build_card", "card_markdown", "time_statistics", "write_card"]
 
@@ -98,7 +98,10 @@ def build_card(folder: Path | str, run: dict[str, Any] | None = None) -> dict[st
     """The card of the dataset in ``folder``; ``run`` adds this invocation's facts.
 
     ``run`` holds e.g. the wall time, workers, scheduler and machine load of
-    the command that finished the dataset. The chunks and their logs are
+    the command that finished the dataset. The card is committed, so it holds
+    no machine path: ``path`` and any path in the config or ``run`` are
+    relative to the repository root when inside it, else only the folder's
+    name (:func:`tmpc.provenance.portable_path`). The chunks and their logs are
     verified on the way (:mod:`tmpc.datasets.store`): a corrupt or missing
     one raises a :class:`~tmpc.errors.TmpcError` naming the file.
     """
@@ -118,7 +121,7 @@ def build_card(folder: Path | str, run: dict[str, Any] | None = None) -> dict[st
     requested = int(meta["generation"]["n"])
     return {
         "robot": data.robot,
-        "path": str(folder),
+        "path": portable_path(folder),
         "fingerprint": data.fingerprint,
         "instances": {
             "requested": requested,
@@ -127,8 +130,9 @@ def build_card(folder: Path | str, run: dict[str, Any] | None = None) -> dict[st
             "closed_loop_steps_lost": int(sum(log.get("lost", 0) for log in logs)),
         },
         "problem": {k: meta[k] for k in ("n_params", "n_variables", "n_rows", "n_equalities")},
-        "config": {"robot": meta["robot_config"], "generation": meta["generation"]},
+        "config": relative_paths({"robot": meta["robot_config"], "generation": meta["generation"]}),
         "active_sets": active_set_statistics(data.active, labels, data.strongly_active),
+        "episodes": episode_statistics(data),
         "certificates": {
             "tolerances": meta["generation"]["tolerances"],
             "solver_counts": {str(s): int(c) for s, c in zip(solvers, solver_counts, strict=True)},
@@ -144,8 +148,30 @@ def build_card(folder: Path | str, run: dict[str, Any] | None = None) -> dict[st
         "solve_time": {solver: time_statistics(t) for solver, t in sorted(times.items())},
         "failures": {"count": len(failures), "indices": [f["index"] for f in failures][:100]},
         "timing": {"chunk_seconds_total": float(sum(log["seconds"] for log in logs))},
-        "run": run or {},
+        "run": relative_paths(run or {}),
         "provenance": run_info(),
+    }
+
+
+def episode_statistics(data: Any) -> dict[str, Any] | None:
+    """Closed-loop data: episodes, and the empty-set share had episodes been shorter.
+
+    An episode of ``L`` steps is the first ``L`` steps of a longer one from the
+    same initial state, so ``empty_share_if_steps[L]`` (the share of empty
+    active sets among steps ``< L``) is exactly the share a dataset generated
+    with ``episode_steps = L`` would have. Later steps are nearer the target,
+    where no constraint is active: the share grows with ``L``. ``None`` for
+    i.i.d. data.
+    """
+    if data.protocol != "closed_loop" or not len(data):
+        return None
+    steps = int(data.meta["generation"]["episode_steps"])
+    empty = ~data.active.any(axis=1)
+    lengths = sorted({n for n in (1, 5, 10, 20, 25, 50, 100, 200) if n < steps} | {steps})
+    return {
+        "episode_steps": steps,
+        "episodes": int(np.unique(data.episodes).size),
+        "empty_share_if_steps": {str(n): float(empty[data.steps < n].mean()) for n in lengths},
     }
 
 
@@ -191,6 +217,19 @@ def _summary_lines(card: dict[str, Any]) -> list[str]:
         f"| top-{len(a['most_frequent_sets'])} sets cover | {_pct(a['top_sets_coverage'])} |",
         f"| rows never active | {a['rows_never_active']} of {a['rows']} |",
         f"| weakly active rows (mean) | {a.get('mean_weakly_active', float('nan')):.3f} |",
+        *_episode_lines(card.get("episodes")),
+    ]
+
+
+def _episode_lines(episodes: dict[str, Any] | None) -> list[str]:
+    if not episodes:
+        return []
+    shares = episodes["empty_share_if_steps"]
+    text = ", ".join(f"{n}: {_pct(v)}" for n, v in shares.items())
+    return [
+        f"| closed-loop episodes (steps each) | {episodes['episodes']} "
+        f"({episodes['episode_steps']}) |",
+        f"| empty active set with episodes of L steps (L: share) | {text} |",
     ]
 
 

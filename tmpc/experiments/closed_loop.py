@@ -8,11 +8,20 @@ for the original QP, the two trajectories must agree to solver tolerance (the
 paper's "no loss in performance"); the per-step controller time of both is
 recorded. Writes ``closed_loop.csv`` (tidy: one row per robot, episode,
 controller, step) and prints the largest trajectory difference per robot.
+
+Besides the state and input columns (``state_<j>``, ``input_<j>``: the
+simulator's state at the start of the step and the input applied), each row has
+``rows`` (inequality rows of the robot's QP), ``active_rows`` (rows active at
+the controller's certified answer), ``rows_predicted`` and ``rows_kept`` (rows
+the predictor kept and rows of the QP that answered; ``rows`` for the full
+MPC). ``closed_loop_signals.csv`` names each ``state_<j>`` / ``input_<j>``
+column of each robot with its physical name, unit and MPC bounds
+(:meth:`~tmpc.robots.base.Robot.state_signals`, :meth:`~tmpc.robots.base.Robot.input_signals`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -23,7 +32,17 @@ from tmpc.experiments.bench_settings import RobotBenchSettings
 from tmpc.experiments.clock import single_thread
 from tmpc.provenance import write_run_info
 
-__all__ = ["ClosedLoopSettings", "run", "run_closed_loop", "trajectory_gaps"]
+__all__ = [
+    "SIGNAL_COLUMNS",
+    "ClosedLoopSettings",
+    "run",
+    "run_closed_loop",
+    "signal_table",
+    "trajectory_gaps",
+]
+
+#: Columns of ``closed_loop_signals.csv``: one row per robot and state/input column.
+SIGNAL_COLUMNS = ("robot", "column", "name", "unit", "lower", "upper")
 
 
 @dataclass(frozen=True)
@@ -52,8 +71,39 @@ class ClosedLoopSettings(RobotBenchSettings):
             raise ConfigError("episodes and steps must be positive")
 
 
+@dataclass
+class _Answers:
+    """What one controller answered at each step of an episode (filled as it runs).
+
+    The certificates are kept and their active rows counted after the episode,
+    outside the timed controller call.
+    """
+
+    rows: int
+    certificates: list[Any] = field(default_factory=list)
+    predicted: list[Any] = field(default_factory=list)
+    kept: list[Any] = field(default_factory=list)
+    paths: list[str] = field(default_factory=list)
+
+    def add(self, certificate: Any, predicted: Any, kept: Any, path: str) -> None:
+        """One step: its answer's certificate, rows predicted and kept (masks), and path."""
+        self.certificates.append(certificate)
+        self.predicted.append(predicted)
+        self.kept.append(kept)
+        self.paths.append(path)
+
+    def active(self) -> list[int]:
+        """Rows active at each step's certified answer."""
+        return [int(np.count_nonzero(c.active)) for c in self.certificates]
+
+    @staticmethod
+    def counts(masks: list[Any]) -> list[int]:
+        """Rows in each step's mask."""
+        return [int(np.count_nonzero(mask)) for mask in masks]
+
+
 def _episode_frame(
-    robot: str, episode: int, controller: str, loop: Any, paths: list[str]
+    robot: str, episode: int, controller: str, loop: Any, answers: _Answers
 ) -> pd.DataFrame:
     steps = loop.inputs.shape[0]
     frame = pd.DataFrame(
@@ -64,7 +114,11 @@ def _episode_frame(
             "step": np.arange(steps),
             "time": loop.times[:steps],
             "solve_time": loop.solve_times,
-            "path": paths if paths else ["full"] * steps,
+            "path": answers.paths,
+            "rows": answers.rows,
+            "active_rows": answers.active(),
+            "rows_predicted": answers.counts(answers.predicted),
+            "rows_kept": answers.counts(answers.kept),
         }
     )
     for j in range(loop.states.shape[1]):
@@ -74,43 +128,62 @@ def _episode_frame(
     return frame
 
 
-def _robot_frames(name: str, config: ClosedLoopSettings) -> list[pd.DataFrame]:
-    """Both controllers from the same initial states of one robot."""
+def signal_table(name: str, robot: Any) -> pd.DataFrame:
+    """``closed_loop_signals.csv`` rows of one robot (:data:`SIGNAL_COLUMNS`)."""
+    rows = [
+        (name, f"{kind}_{j}", signal.name, signal.unit, signal.lower, signal.upper)
+        for kind, signals in (("state", robot.state_signals()), ("input", robot.input_signals()))
+        for j, signal in enumerate(signals)
+    ]
+    return pd.DataFrame(rows, columns=list(SIGNAL_COLUMNS))
+
+
+def _robot_frames(name: str, config: ClosedLoopSettings) -> tuple[list[pd.DataFrame], Any]:
+    """Both controllers from the same initial states of one robot, and the robot."""
     from tmpc.control.loop import TransformerMPC
     from tmpc.solvers import solve
 
     pipeline = TransformerMPC.load(config.model_dir / name, solver=config.solver)
     robot = pipeline.robot
-    paths: list[str] = []
+    m = int(robot.qp.G.shape[0])
+    everything = np.ones(m, dtype=bool)
+    answers: dict[str, _Answers] = {}
 
     def accelerated(theta: np.ndarray) -> np.ndarray:
         result = pipeline.solve(theta)
-        paths.append(result.path)
+        answers["tmpc"].add(result.certificate, result.predicted, result.kept, result.path)
         return result.x
 
     def full(theta: np.ndarray) -> np.ndarray:
         solution = solve(robot.qp.instantiate(theta), config.solver)
         assert solution.x is not None
+        answers["full"].add(solution.certificate, everything, everything, "full")
         return solution.x
 
     frames = []
     for episode, x0 in enumerate(robot.initial_states(config.episodes, config.seed)):
-        paths.clear()
+        answers = {"full": _Answers(m), "tmpc": _Answers(m)}
         reference = robot.simulate(x0, full, config.steps)
         loop = robot.simulate(x0, accelerated, config.steps)
-        frames.append(_episode_frame(name, episode, "full", reference, []))
-        frames.append(_episode_frame(name, episode, "tmpc", loop, list(paths)))
-    return frames
+        frames.append(_episode_frame(name, episode, "full", reference, answers["full"]))
+        frames.append(_episode_frame(name, episode, "tmpc", loop, answers["tmpc"]))
+    return frames, robot
 
 
 def run_closed_loop(config: ClosedLoopSettings) -> pd.DataFrame:
-    """Simulate every robot with both controllers; write ``closed_loop.csv`` into ``config.out``."""
+    """Simulate every robot with both controllers; write ``closed_loop.csv`` and
+    ``closed_loop_signals.csv`` into ``config.out``."""
+    frames, signals = [], []
     with single_thread():
-        frames = [frame for name in config.robots for frame in _robot_frames(name, config)]
+        for name in config.robots:
+            episodes, robot = _robot_frames(name, config)
+            frames += episodes
+            signals.append(signal_table(name, robot))
     frame = pd.concat(frames, ignore_index=True)
     out = config.out
     out.mkdir(parents=True, exist_ok=True)
     frame.to_csv(out / "closed_loop.csv", index=False)
+    pd.concat(signals, ignore_index=True).to_csv(out / "closed_loop_signals.csv", index=False)
     write_run_info(out / "closed_loop_run", config)
     return frame
 

@@ -171,7 +171,8 @@ def plot(frame: pd.DataFrame, folder: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     folder.mkdir(parents=True, exist_ok=True)
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.4))
+    curves: list[tuple[list[str], pd.Series, str]] = []
     for (method, device), group in frame.groupby(["method", "device"], sort=False):
         label = method if device == "cpu" else f"{method} ({device})"
         stats = group.groupby("obstacles")["seconds_total"].quantile([0.25, 0.5, 0.75]).unstack()
@@ -182,9 +183,18 @@ def plot(frame: pd.DataFrame, folder: Path) -> list[Path]:
         )
         reduced = group[group["outcome"].isin(["reduced", "repaired", "unmerged", "full"])]
         kept = reduced.groupby("obstacles")["kept"].mean()
-        right.plot(kept.index, kept.to_numpy(), marker="o", color=line.get_color())
+        same = [c for c in curves if c[1].index.equals(kept.index) and np.allclose(c[1], kept)]
+        if same:  # methods with equal counts share one line and one legend entry
+            same[0][0].append(label)
+        else:
+            curves.append(([label], kept, line.get_color()))
+    for k, (labels, kept, colour) in enumerate(curves):  # dodged sideways to stay visible
+        dodge = 1.0 + 0.04 * (k - (len(curves) - 1) / 2)
+        right.plot(kept.index * dodge, kept.to_numpy(), marker="os^Dv<>"[k % 7], color=colour,
+                   linestyle=("-", "--", "-.", ":")[k % 4], label=" = ".join(labels),
+                   markerfacecolor="none")  # fmt: skip
     active = frame[frame["method"] == "full"].groupby("obstacles")["active"].mean()
-    right.plot(active.index, active.to_numpy(), "k--", label="active at full optimum")
+    right.plot(active.index, active.to_numpy(), "k--", label="active at the full optimum")
     left.set(
         xscale="log", yscale="log", xlabel="obstacles K", ylabel="solve time [ms] (median, IQR)"
     )
@@ -195,8 +205,8 @@ def plot(frame: pd.DataFrame, folder: Path) -> list[Path]:
         ylabel="obstacles in the answering NLP (mean)",
     )
     left.set_title("NMPC solve time vs K (verify, repair included)")
-    right.set_title("kept obstacles (colours as left)")
-    right.legend(fontsize=7)
+    right.set_title("kept obstacles (equal counts share a line; points dodged)")
+    right.legend(fontsize=7, title="method", title_fontsize=7)
     for axis in (left, right):
         axis.grid(True, which="both", alpha=0.3)
     left.legend(fontsize=7)

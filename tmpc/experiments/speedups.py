@@ -74,7 +74,8 @@ def speedup_table(sweep: pd.DataFrame) -> pd.DataFrame:
 
 #: Column of ``speedups.csv`` → heading of the printed table, in the printed order.
 TABLE_HEADINGS = {
-    "protocol": "protocol", "robot": "robot", "solver": "solver", "mean_full": "full ms", "mean_tmpc": "tmpc ms",
+    "protocol": "protocol", "robot": "robot", "solver": "solver", "mean_full": "full ms",
+    "mean_tmpc": "tmpc ms",
     "mean_oracle": "oracle ms", "alpha": "alpha", "speedup_tmpc_paper": "x paper-formula",
     "paper_speedup": "x paper", "speedup_tmpc": "x end-to-end", "speedup_oracle": "x oracle",
     "speedup_kkt": "x kkt", "speedup_kkt_hot": "x kkt hot",

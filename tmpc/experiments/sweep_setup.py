@@ -28,8 +28,10 @@ __all__ = ["PROTOCOL", "BlockContext", "SweepSettings", "block_context", "freque
 
 #: Version of the timing protocol; stored blocks of another version are re-measured.
 #: 2: a pipeline row's breakdown is the median repeat's; ``full_hot`` starts from the
-#: previous instance's workspace on every repeat. 3: the ``kkt_hot`` method.
-PROTOCOL = 3
+#: previous instance's workspace on every repeat. 3: the ``kkt_hot`` method. 4: wall time
+#: around the user's call for every method (pipelines too); instances round-robin, repeats
+#: as separate passes over the stream; hot methods start from their previous call.
+PROTOCOL = 4
 
 #: Fields a stored block does not depend on (which blocks, where they go, what is printed).
 _NOT_IN_KEY = ("robots", "solvers", "protocols", "out", "quiet")
@@ -46,9 +48,11 @@ class SweepSettings(RobotBenchSettings):
     n_instances:
         Test-split instances per robot (the paper: 500).
     repeats:
-        Timed repetitions per (instance, method); the median is kept.
+        Timed passes over the instances (round-robin across methods, each instance
+        once per pass); the median pass per (instance, method) is kept.
     warmup:
-        Untimed instances solved with every method first.
+        Untimed instances solved with every method first (the last ones of the
+        stream, so that the first timed instance follows its predecessor).
     protocols:
         Protocols measured (:data:`~tmpc.datasets.spec.PROTOCOLS`), each on its own
         datasets and models: ``<data_dir>/<protocol>/<robot>`` and

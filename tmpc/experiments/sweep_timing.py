@@ -1,11 +1,16 @@
 """The sweep's per-method timing of one (robot, solver) block.
 
 For each robot and solver, on the first ``n_instances`` instances of the dataset's test
-split (the paper averages over 500), with BLAS and PyTorch on one thread and
-after warm-up solves, each instance is timed with every method, interleaved
-(so that drift of a shared machine hits all methods alike), ``repeats``
-times, keeping the median (and, for the pipelines, the timing breakdown of
-the median repeat):
+split (the paper averages over 500; closed-loop data: whole test episodes in time
+order), with BLAS and PyTorch on one thread, every method is timed as **wall time
+around the call a user makes** (``time.perf_counter_ns``; for the pipelines that is
+:meth:`TransformerMPC.solve`, not the sum of its ``Timing`` stages), by
+:func:`~tmpc.experiments.clock.round_robin`: untimed warm-up rounds on the last
+instances, then ``repeats`` separate passes over the whole stream, every method
+once per instance in a rotating order, so that no method sees one θ twice in a row
+(which would warm the analytic path's caches and hand a hot start its own
+optimum). Per (instance, method) the median pass is kept, with the timing
+breakdown of that pass for the pipelines:
 
 ``full``
     instantiate the QP for θ + the backend alone, cold (adapter setup + solve).
@@ -15,10 +20,9 @@ the median repeat):
 ``full_hot``
     the full QP through the backend's persistent workspace, where it has one
     (DAQP's ``Model`` with ``P`` factored once, qpOASES' hot start): how an
-    expert runs these solvers inside an MPC loop. Instances are the test split
-    in order, not consecutive MPC steps, so a hot start starts from an
-    unrelated previous answer: before every repeat the previous instance is
-    re-solved (untimed), so that no repeat starts from its own optimum.
+    expert runs these solvers inside an MPC loop. Each call starts from the
+    workspace the method's previous call left: the previous instance of the
+    stream (in closed loop, the previous time step; i.i.d., an unrelated θ).
     Absent for the other backends.
 ``tmpc``
     :meth:`TransformerMPC.solve` end to end: inference + build + reduced solve
@@ -38,23 +42,33 @@ the median repeat):
 ``kkt_hot``
     the analytic path falling back to the full QP through the backend's
     persistent workspace, started from the predicted working set
-    (``PipelineConfig.hot_fallback``); where the backend has one. Like
-    ``full_hot``, every repeat starts from the workspace the previous
-    instance left.
+    (``PipelineConfig.hot_fallback``); where the backend has one. Its
+    workspace is as its own previous calls left it.
+
+``full_warm`` is handed the predicted z (computed before the timing): it measures
+the backend's use of a warm start, not a controller.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from tmpc.errors import TmpcError
-from tmpc.experiments.clock import median_time, single_thread
+from tmpc.experiments.clock import Timed, round_robin, single_thread
 from tmpc.experiments.sweep_setup import BlockContext, SweepSettings, block_context
 
-__all__ = ["METHODS", "PIPELINE_METHODS", "PLAIN_METHODS", "instance_rows", "run_block"]
+__all__ = [
+    "METHODS",
+    "PIPELINE_METHODS",
+    "PLAIN_METHODS",
+    "instance_rows",
+    "method_calls",
+    "run_block",
+]
 
 METHODS = ("full", "full_warm", "full_hot", "tmpc", "tmpc_paper", "oracle", "kkt", "kkt_hot")
 #: Methods that run the plain backend, and those that run TransformerMPC (and must certify).
@@ -77,42 +91,6 @@ def _record(result: Any, z_star: np.ndarray, objective: float) -> dict[str, Any]
         "dz": float(np.max(np.abs(result.x - z_star)) / max(1.0, float(np.max(np.abs(z_star))))),
         "objective_gap": abs(certificate.objective - objective) / max(1.0, abs(objective)),
     }
-
-
-def _time_full(
-    ctx: BlockContext,
-    theta: np.ndarray,
-    warm: Any,
-    repeats: int,
-    previous_qp: Any = None,
-) -> tuple[float, Any]:
-    """Median time of the plain full solve; hot (persistent workspace) when ``previous_qp``.
-
-    A hot solve starts from the workspace the previous test instance left
-    (re-solved untimed before every repeat), never from this instance's own
-    optimum, which a repeat would otherwise hand it for free.
-    """
-    from tmpc.qp.certificate import certify
-
-    adapter = ctx.pipeline.adapter
-    settings = ctx.pipeline.settings
-    qp = ctx.pipeline.qp.instantiate(theta)
-    hot = previous_qp is not None
-
-    def call() -> Any:
-        instance = ctx.pipeline.qp.instantiate(theta)
-        if hot:
-            return ctx.sequence.solve(instance)
-        return adapter.solve(instance, warm, settings)
-
-    before = (lambda: ctx.sequence.solve(previous_qp)) if hot else None
-    seconds, solution = median_time(call, repeats, before=before)
-    certificate = None
-    if solution.x is not None and solution.status == "optimal":
-        certificate = certify(
-            qp, solution.x, solution.y, ctx.pipeline.tolerances, y_eq=solution.y_eq
-        )
-    return seconds, (solution, certificate)
 
 
 def _full_row(
@@ -143,20 +121,14 @@ def _full_row(
 
 
 def _pipeline_row(
-    pipeline: Any,
-    theta: np.ndarray,
-    z_star: np.ndarray,
-    objective: float,
-    repeats: int,
-    before: Any = None,
+    outcome: Any, seconds: float, z_star: np.ndarray, objective: float
 ) -> dict[str, Any]:
-    try:
-        _, result = median_time(lambda: pipeline.solve(theta), repeats, before=before)
-    except TmpcError as error:
-        return {"status": "failed", "certified": False, "error": str(error)}
-    timing = result.timing
+    """A row of a TransformerMPC method: wall ``time``, the call's stage breakdown, its record."""
+    if isinstance(outcome, TmpcError):
+        return {"time": seconds, "status": "failed", "certified": False, "error": str(outcome)}
+    timing = outcome.timing
     return {
-        "time": timing.total,
+        "time": seconds,
         "t_inference": timing.inference,
         "t_build": timing.build,
         "t_solve": timing.solve,
@@ -164,42 +136,72 @@ def _pipeline_row(
         "t_repair": timing.repair,
         "t_full": timing.full,
         "t_polish": timing.polish,
-        "t_reduced_adapter": result.reduced_solve_time,
+        "t_reduced_adapter": outcome.reduced_solve_time,
         "status": "optimal",
-        **_record(result, z_star, objective),
+        **_record(outcome, z_star, objective),
     }
 
 
-def instance_rows(ctx: BlockContext, i: int, repeats: int) -> list[dict[str, Any]]:
-    """All methods on instance ``i``, interleaved."""
+def _plain_row(
+    ctx: BlockContext, i: int, outcome: Any, seconds: float, z_star: np.ndarray, objective: float
+) -> dict[str, Any]:
+    """A row of a plain backend method; its answer is certified here, after the timing."""
+    from tmpc.qp.certificate import certify
+
+    if isinstance(outcome, TmpcError):
+        return {"time": seconds, "status": "failed", "certified": False, "error": str(outcome)}
+    certificate = None
+    if outcome.x is not None and outcome.status == "optimal":
+        qp = ctx.pipeline.qp.instantiate(ctx.thetas[i])
+        certificate = certify(qp, outcome.x, outcome.y, ctx.pipeline.tolerances, y_eq=outcome.y_eq)
+    return _full_row(outcome, certificate, seconds, z_star, objective)
+
+
+def method_calls(ctx: BlockContext) -> dict[str, Callable[[int], Any]]:
+    """The call a user makes for instance ``i``, per method (``tmpc_paper`` is derived)."""
     from tmpc.qp.solution import WarmStart
 
-    theta, z_star, objective = ctx.thetas[i], ctx.z_star[i], float(ctx.objective[i])
-    rows: dict[str, dict[str, Any]] = {}
-    seconds, (solution, certificate) = _time_full(ctx, theta, None, repeats)
-    rows["full"] = _full_row(solution, certificate, seconds, z_star, objective)
-    _, warm_x = ctx.pipeline.predictor.predict(theta)
-    warm = WarmStart(x=warm_x) if warm_x is not None else None
-    seconds, (solution_w, certificate_w) = _time_full(ctx, theta, warm, repeats)
-    rows["full_warm"] = _full_row(solution_w, certificate_w, seconds, z_star, objective)
-    # hot methods start from the workspace of the previous test instance (the last one
-    # before the first); instances share P, G, so any hot workspace accepts this QP
-    previous_qp = ctx.pipeline.qp.instantiate(ctx.thetas[i - 1])
-    if ctx.sequence is not None:
-        seconds, (solution_h, certificate_h) = _time_full(ctx, theta, None, repeats, previous_qp)
-        rows["full_hot"] = _full_row(solution_h, certificate_h, seconds, z_star, objective)
-    rows["tmpc"] = _pipeline_row(ctx.pipeline, theta, z_star, objective, repeats)
-    rows["oracle"] = _pipeline_row(ctx.oracle, theta, z_star, objective, repeats)
-    rows["kkt"] = _pipeline_row(ctx.analytic, theta, z_star, objective, repeats)
+    parametric, adapter, settings = ctx.pipeline.qp, ctx.pipeline.adapter, ctx.pipeline.settings
+    thetas = list(ctx.thetas)
+    warm = []  # the predicted z, made before the timing: full_warm is handed it
+    for theta in thetas:
+        _, warm_x = ctx.pipeline.predictor.predict(theta)
+        warm.append(WarmStart(x=warm_x) if warm_x is not None else None)
+    calls: dict[str, Callable[[int], Any]] = {
+        "full": lambda i: adapter.solve(parametric.instantiate(thetas[i]), None, settings),
+        "full_warm": lambda i: adapter.solve(parametric.instantiate(thetas[i]), warm[i], settings),
+    }
+    sequence = ctx.sequence
+    if sequence is not None:
+        calls["full_hot"] = lambda i: sequence.solve(parametric.instantiate(thetas[i]))
+    pipelines = {"tmpc": ctx.pipeline, "oracle": ctx.oracle, "kkt": ctx.analytic}
     if ctx.analytic_hot is not None:
-        hot = ctx.analytic_hot
+        pipelines["kkt_hot"] = ctx.analytic_hot
+    for name, pipeline in pipelines.items():
+        calls[name] = _solver_of(pipeline, thetas)
+    return calls
 
-        def restore() -> None:  # the workspace as the previous instance left it
-            hot.hot_workspace.solve(previous_qp)
 
-        rows["kkt_hot"] = _pipeline_row(hot, theta, z_star, objective, repeats, before=restore)
+def _solver_of(pipeline: Any, thetas: list[np.ndarray]) -> Callable[[int], Any]:
+    """``i ↦ pipeline.solve(thetas[i])`` (a closure per pipeline, not per loop variable)."""
+    solve = pipeline.solve
+    return lambda i: solve(thetas[i])
+
+
+def instance_rows(
+    ctx: BlockContext, i: int, timed: dict[str, list[Timed[Any]]]
+) -> list[dict[str, Any]]:
+    """The rows of instance ``i``: each method's median pass, and ``tmpc_paper``."""
+    z_star, objective = ctx.z_star[i], float(ctx.objective[i])
+    rows: dict[str, dict[str, Any]] = {}
+    for method, records in timed.items():
+        seconds, outcome = records[i].median()
+        if method in PLAIN_METHODS:
+            rows[method] = _plain_row(ctx, i, outcome, seconds, z_star, objective)
+        else:
+            rows[method] = _pipeline_row(outcome, seconds, z_star, objective)
     tmpc = rows["tmpc"]
-    if "t_reduced_adapter" in tmpc:
+    if "t_reduced_adapter" in tmpc and "t_solve" in rows["full"]:
         accepted = tmpc["path"] == "reduced"
         t_mpc = rows["full"]["t_solve"]
         rows["tmpc_paper"] = {
@@ -223,12 +225,11 @@ def run_block(config: SweepSettings, robot: str, solver: str, protocol: str) -> 
 
     ctx = block_context(config, robot, solver, protocol)
     n = ctx.thetas.shape[0]
-    with single_thread():
-        for i in range(min(config.warmup, n)):
-            instance_rows(ctx, i, 1)
-        rows = []
-        for i in tqdm(range(n), desc=f"{protocol}/{robot}/{solver}", disable=config.quiet, leave=False):
-            rows.extend(instance_rows(ctx, i, config.repeats))
+    calls = method_calls(ctx)
+    bar = tqdm(total=n, desc=f"{protocol}/{robot}/{solver}", disable=config.quiet, leave=False)
+    with single_thread(), bar:
+        timed = round_robin(calls, n, config.repeats, config.warmup, lambda _: bar.update())
+    rows = [row for i in range(n) for row in instance_rows(ctx, i, timed)]
     frame = pd.DataFrame(rows)
     frame.insert(0, "solver", solver)
     frame.insert(0, "robot", robot)

@@ -343,6 +343,27 @@ py::object predict_pair(Forward& c, Forward& w, const InArray& theta) {
   return py::make_tuple(p, z);
 }
 
+// The C entry other extensions call without Python: tmpc.qp._kernels' range-space step
+// runs Π^c through it (tmpc/qp/range_space_ext.cpp declares the same struct). The
+// Forward object must outlive the capsule's users (they keep a reference to both).
+struct ForwardEntry {
+  void* self;
+  int (*run)(void*, const double*, double*);
+  std::int64_t n_params;
+  std::int64_t n_outputs;
+};
+
+int run_entry(void* self, const double* theta, double* out) {
+  return static_cast<Forward*>(self)->run(theta, out) ? 1 : 0;
+}
+
+py::capsule entry(Forward& f) {
+  auto* e = new ForwardEntry{&f, &run_entry, f.n_params(), f.n_outputs()};
+  return py::capsule(e, "tmpc.forward_entry", [](PyObject* capsule) {
+    delete static_cast<ForwardEntry*>(PyCapsule_GetPointer(capsule, "tmpc.forward_entry"));
+  });
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_forward, m) {
@@ -350,7 +371,8 @@ PYBIND11_MODULE(_forward, m) {
   py::class_<Forward>(m, "Forward")
       .def(py::init<const py::dict&>(), py::arg("weights"))
       .def_property_readonly("n_params", &Forward::n_params)
-      .def_property_readonly("n_outputs", &Forward::n_outputs);
+      .def_property_readonly("n_outputs", &Forward::n_outputs)
+      .def("entry", &entry, "PyCapsule 'tmpc.forward_entry': the C entry other extensions call");
   m.def("predict", &predict, py::arg("forward"), py::arg("theta"));
   m.def("predict_batch", &predict_batch, py::arg("forward"), py::arg("theta"));
   m.def("predict_pair", &predict_pair, py::arg("classifier"), py::arg("warm_start"),

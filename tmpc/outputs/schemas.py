@@ -10,7 +10,9 @@ The files (all written by tmpc commands, never by hand):
 ==========================  ===========================================================
 ``sweep.csv``               ``tmpc bench sweep`` (:mod:`tmpc.experiments.sweep`)
 ``speedups.csv``            ``tmpc bench sweep`` (:mod:`tmpc.experiments.speedups`)
+``accounting.csv``          ``tmpc bench accounting`` (:mod:`tmpc.experiments.accounting`)
 ``closed_loop.csv``         ``tmpc bench closedloop`` (:mod:`tmpc.experiments.closed_loop`)
+``closed_loop_signals.csv`` ``tmpc bench closedloop``: name, unit, bounds of its columns
 ``accuracy.csv``            ``tmpc train`` (:mod:`tmpc.learn.metrics`)
 ``inference.csv``           ``tmpc bench inference``
 ``solvers.csv``             ``tmpc bench solvers``
@@ -18,6 +20,11 @@ The files (all written by tmpc commands, never by hand):
 ``reproduce_time.json``     ``./reproduce.sh`` (``{"seconds": ..., "mode": ...}``)
 ``<data>/<robot>/card.json``  ``tmpc data`` (:mod:`tmpc.datasets.card`)
 ==========================  ===========================================================
+
+``sweep.csv``, ``speedups.csv`` and ``accuracy.csv`` have a first column
+``protocol`` (:data:`PROTOCOL_LABELS`); :func:`with_protocol` counts a CSV
+written without it as ``iid``, and :func:`headline` picks the rows of the
+headline protocol (``closed_loop``, the paper's).
 """
 
 from __future__ import annotations
@@ -33,15 +40,19 @@ import pandas as pd
 from tmpc.errors import DataNotFoundError
 
 __all__ = [
+    "HEADLINE_PROTOCOL",
     "MODELS",
     "NAIVE_MODELS",
     "PAPER_FIGURE",
+    "PROTOCOL_LABELS",
     "REQUIRED_COLUMNS",
     "ROBOTS",
     "ROBOT_LABELS",
     "SOLVERS",
     "Inputs",
+    "headline",
     "ordered",
+    "with_protocol",
 ]
 
 #: The paper's robots, in its order.
@@ -69,13 +80,25 @@ MODELS: dict[str, str] = {
 NAIVE_MODELS: dict[str, str] = {
     "all_inactive": "all inactive",
     "most_frequent": "most frequent set",
+    "previous_shifted": "previous step, shifted",
 }
+#: The data protocols (``tmpc.datasets.spec.PROTOCOLS``), headline first, with display names.
+PROTOCOL_LABELS: dict[str, str] = {
+    "closed_loop": "closed loop (θ along MPC episodes)",
+    "iid": "i.i.d. (θ from the robot's box)",
+}
+#: The protocol the headline figures and tables show (the paper's).
+HEADLINE_PROTOCOL = "closed_loop"
+#: Protocol of the rows of a CSV written before CSVs had a ``protocol`` column.
+_LEGACY_PROTOCOL = "iid"
 
 #: Columns each CSV always has (its writer's contract); a file without them is rejected.
 REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
     "sweep.csv": ("robot", "solver", "method", "instance", "time", "certified"),
     "speedups.csv": ("robot", "solver", "mean_full", "mean_tmpc"),
+    "accounting.csv": ("robot", "solver", "form", "available", "speedup_ceiling"),
     "closed_loop.csv": ("robot", "episode", "controller", "step", "solve_time"),
+    "closed_loop_signals.csv": ("robot", "column", "name", "unit", "lower", "upper"),
     "accuracy.csv": ("robot", "model", "threshold_kind", "exact_accuracy", "coverage"),
     "nmpc.csv": ("obstacles", "method", "device", "seconds_total", "success"),
     "inference.csv": ("robot",),
@@ -108,7 +131,7 @@ class Inputs:
         if not path.exists():
             return None
         try:
-            frame = pd.read_csv(path)
+            frame = pd.read_csv(path, low_memory=False)
         except pd.errors.EmptyDataError:
             return None
         except (OSError, pd.errors.ParserError, UnicodeDecodeError) as error:
@@ -136,14 +159,23 @@ class Inputs:
                 return info
         return None
 
-    def cards(self, robots: Iterable[str] = ROBOTS) -> dict[str, dict[str, Any]]:
+    def cards(
+        self, robots: Iterable[str] = ROBOTS, protocol: str | None = None
+    ) -> dict[str, dict[str, Any]]:
         """Dataset cards by robot: ``<data>/<robot>/card.json``, else the committed copy
-        ``<results>/datasets/<robot>.json`` (``tmpc data --card-copy``)."""
+        ``<results>/datasets/<robot>.json`` (``tmpc data --card-copy``).
+
+        With ``protocol``, those of its datasets: ``<data>/<protocol>/<robot>/card.json``,
+        else ``<results>/datasets/<protocol>/<robot>.json``.
+        """
+        data, copies = self.data, self.results / "datasets"
+        if protocol is not None:
+            data, copies = data / protocol, copies / protocol
         cards = {}
         for robot in robots:
-            card = _read_json(self.data / robot / "card.json")
+            card = _read_json(data / robot / "card.json")
             if card is None:
-                card = _read_json(self.results / "datasets" / f"{robot}.json")
+                card = _read_json(copies / f"{robot}.json")
             if card is not None:
                 cards[robot] = card
         return cards
@@ -161,6 +193,25 @@ def _read_json(path: Path) -> dict[str, Any] | None:
     if not isinstance(content, dict):
         raise DataNotFoundError(f"{path} holds a {type(content).__name__}, not a JSON object")
     return content
+
+
+def with_protocol(frame: pd.DataFrame) -> pd.DataFrame:
+    """``frame`` with a ``protocol`` column: a CSV without one counts as ``iid``."""
+    if "protocol" in frame.columns:
+        return frame.assign(protocol=frame["protocol"].astype(str))
+    return frame.assign(protocol=_LEGACY_PROTOCOL)
+
+
+def headline(frame: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+    """The rows of the headline protocol and its name.
+
+    ``closed_loop`` when the CSV has such rows, else the first protocol present
+    (``iid`` for a CSV without a ``protocol`` column).
+    """
+    frame = with_protocol(frame)
+    present = ordered(frame["protocol"], tuple(PROTOCOL_LABELS))
+    protocol = present[0] if present else HEADLINE_PROTOCOL
+    return frame[frame["protocol"] == protocol], protocol
 
 
 def ordered(values: Iterable[Any], order: Iterable[str]) -> list[str]:

@@ -8,6 +8,9 @@
 * :mod:`~tmpc.qp.kkt` — the analytic solution on an active set (the paper's Lemma 2);
 * :mod:`~tmpc.qp.polish` — exact vertices from interior-point answers;
 * :mod:`~tmpc.qp.analytic` — the analytic path with cached solution maps;
+* :mod:`~tmpc.qp.range_space` — the exact optimum on any working set, certified and repaired
+  (compiled; data in :mod:`~tmpc.qp.range_space_data`, NumPy reference in
+  :mod:`~tmpc.qp.range_space_ref`);
 * :mod:`~tmpc.qp.twosided` — one-sided rows merged back into two-sided form;
 * :mod:`~tmpc.qp.kernels` — the compiled hot-path kernels (``kernels_ext.cpp``);
 * :mod:`~tmpc.qp.qpbenchmark` — qpbenchmark's 62 MPC problems from the reference data.

@@ -1,5 +1,8 @@
 // Hot-path kernels of tmpc's execution loop, each one pass over the data.
 //
+// The range-space kernel of any working set (tmpc.qp._kernels.RangeSpace) is in
+// range_space_ext.cpp, compiled into the same module.
+//
 // The NumPy reference implementations live beside their callers
 // (tmpc/qp/certificate.py: _residuals_numpy, tmpc/qp/twosided.py: *_numpy,
 // tmpc/qp/program.py: RowMetadata.select_numpy)
@@ -321,8 +324,13 @@ Vector row_duals(const Vector& signed_multipliers, const Index& constraint, cons
     return y;
 }
 
+// The range-space kernel of any working set (range_space_ext.cpp).
+void register_range_space(py::module_& module);
+
 PYBIND11_MODULE(_kernels, module) {
-    module.doc() = "tmpc's hot-path kernels: KKT residuals, analytic path, two-sided form, row selection.";
+    module.doc() = "tmpc's hot-path kernels: KKT residuals, analytic path, two-sided form, "
+                   "row selection, the range-space kernel.";
+    register_range_space(module);
     module.def("kkt_residuals", &kkt_residuals, py::arg("P"), py::arg("q"), py::arg("G"),
                py::arg("h"), py::arg("x"), py::arg("y"), py::arg("A") = py::none(),
                py::arg("b") = py::none(), py::arg("y_eq") = py::none());

@@ -57,7 +57,7 @@ from tmpc.config import DATA_DIR_ENV, data_dir
 from tmpc.errors import ConfigError, DataNotFoundError, InvalidParameterError
 from tmpc.qp.parametric import ParametricQP
 from tmpc.qp.rows import RowMetadata
-from tmpc.robots.base import ParameterLayout, Robot, sampler_rng
+from tmpc.robots.base import ParameterLayout, Robot, Signal, sampler_rng
 
 if TYPE_CHECKING:
     from tmpc.robots.atlas_dynamics import AtlasModel
@@ -295,6 +295,19 @@ class Atlas(Robot):
         if reference is not None:
             raise InvalidParameterError("atlas takes no reference: θ is the state error only")
         return x - self.export.x_ref
+
+    def state_signals(self) -> tuple[Signal, ...]:
+        """Joint angles ``q[j]`` (rad) then joint velocities ``v[j]`` (rad/s), unbounded."""
+        return tuple(Signal(f"q[{j}]", "rad") for j in JOINTS) + tuple(
+            Signal(f"v[{j}]", "rad/s") for j in JOINTS
+        )
+
+    def input_signals(self) -> tuple[Signal, ...]:
+        """Joint torques ``tau[j]`` (N m) within ``±τ_max``."""
+        return tuple(
+            Signal(f"tau[{j}]", "N m", -float(t), float(t))
+            for j, t in zip(JOINTS, self.torque_limits, strict=True)
+        )
 
     def first_input(self, z: ArrayLike, theta: ArrayLike) -> FloatArray:
         """Joint torques ``u_ref - K δx + δu_0`` (N m)."""

@@ -26,6 +26,7 @@ __all__ = [
     "Controller",
     "ParameterLayout",
     "Robot",
+    "Signal",
     "check_count",
     "check_seed",
     "sampler_rng",
@@ -103,6 +104,26 @@ class ParameterLayout:
 
 
 @dataclass(frozen=True)
+class Signal:
+    """One simulator state or applied input of a robot, as plots and tables name it.
+
+    Attributes
+    ----------
+    name:
+        Physical name, e.g. ``"pitch"`` or ``"tau[l_leg_kny]"``.
+    unit:
+        Unit, e.g. ``"rad"``, ``"m/s"``, ``"N m"``; ``"-"`` for a dimensionless one.
+    lower, upper:
+        Bounds the MPC imposes on it, in ``unit`` (infinite when none).
+    """
+
+    name: str
+    unit: str
+    lower: float = -np.inf
+    upper: float = np.inf
+
+
+@dataclass(frozen=True)
 class ClosedLoop:
     """A closed-loop run of a controller on a robot's dynamics.
 
@@ -152,6 +173,14 @@ class Robot(ABC):
     def n_params(self) -> int:
         """Dimension of θ."""
         return self.qp.n_params
+
+    def state_signals(self) -> tuple[Signal, ...]:
+        """Name and unit of each entry of the simulator state (``()``: not documented)."""
+        return ()
+
+    def input_signals(self) -> tuple[Signal, ...]:
+        """Name, unit and bounds of each entry of the applied input (``()``: not documented)."""
+        return ()
 
     @abstractmethod
     def sample(self, n: int, seed: int) -> FloatArray:

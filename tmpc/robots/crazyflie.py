@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike, NDArray
 from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.mpc.linear_mpc import LinearMPC
 from tmpc.mpc.lqr import lqr
-from tmpc.robots.base import ParameterLayout, Robot, sampler_rng
+from tmpc.robots.base import ParameterLayout, Robot, Signal, sampler_rng
 from tmpc.robots.rigid import (
     attitude_jacobian,
     complex_step_jacobian,
@@ -66,6 +66,13 @@ CRAZYFLIE_INERTIA = (1.66e-5, 0.83e-6, 0.72e-6, 0.83e-6, 1.66e-5, 1.8e-6, 0.72e-
 TINYMPC_Q = (100.0, 100.0, 100.0, 4.0, 4.0, 400.0, 4.0, 4.0, 4.0, 2.0408163, 2.0408163, 4.0)
 STATE_NAMES = ("x", "y", "z", "rx", "ry", "rz", "vx", "vy", "vz", "wx", "wy", "wz")
 INPUT_NAMES = tuple(f"motor[{i}]" for i in range(4))
+#: The 13 simulator states (position, quaternion scalar first, velocity, body rates), units.
+SIMULATOR_STATES = (
+    *((f"{a}", "m") for a in "xyz"),
+    *((f"q{a}", "-") for a in "wxyz"),
+    *((f"v{a}", "m/s") for a in "xyz"),
+    *((f"w{a}", "rad/s") for a in "xyz"),
+)
 
 
 @dataclass(frozen=True)
@@ -289,6 +296,18 @@ class Crazyflie(Robot):
                 f"crazyflie reference is a (3,) position, got {target.shape}"
             )
         return np.concatenate([self.reduced_state(state), target])
+
+    def state_signals(self) -> tuple[Signal, ...]:
+        """The 13 simulator states; position, velocity and rates within ``±state_bound``."""
+        b = self.config.state_bound
+        return tuple(
+            Signal(name, unit) if unit == "-" else Signal(name, unit, -b, b)
+            for name, unit in SIMULATOR_STATES
+        )
+
+    def input_signals(self) -> tuple[Signal, ...]:
+        """The four normalised motor commands, within [0, 1]."""
+        return tuple(Signal(name, "-", 0.0, 1.0) for name in INPUT_NAMES)
 
     def first_input(self, z: ArrayLike, theta: ArrayLike) -> FloatArray:
         """Motor commands ``u_h + Δu_0``."""

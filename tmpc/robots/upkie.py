@@ -53,7 +53,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.mpc.linear_mpc import LinearMPC
-from tmpc.robots.base import ParameterLayout, Robot, sampler_rng
+from tmpc.robots.base import ParameterLayout, Robot, Signal, sampler_rng
 from tmpc.robots.rigid import rk4
 
 __all__ = ["GRAVITY", "Upkie", "UpkieConfig", "whlipbal_config"]
@@ -63,6 +63,7 @@ FloatArray = NDArray[np.float64]
 #: Gravity used by qpmpc's wheeled inverted pendulum (m/s²).
 GRAVITY = 9.81
 STATE_NAMES = ("ground_position", "pitch", "ground_velocity", "pitch_rate")
+STATE_UNITS = ("m", "rad", "m/s", "rad/s")
 
 
 @dataclass(frozen=True)
@@ -238,6 +239,15 @@ class Upkie(Robot):
                 f"upkie reference is one target ground velocity (m/s), got shape {np.shape(v)}"
             )
         return np.concatenate([x, np.ravel(v)])
+
+    def state_signals(self) -> tuple[Signal, ...]:
+        """The four pendulum states (module docstring), unbounded."""
+        return tuple(Signal(n, u) for n, u in zip(STATE_NAMES, STATE_UNITS, strict=True))
+
+    def input_signals(self) -> tuple[Signal, ...]:
+        """The ground acceleration, within ``±max_ground_accel``."""
+        a = self.config.max_ground_accel
+        return (Signal("ground_accel", "m/s²", -a, a),)
 
     def first_input(self, z: ArrayLike, theta: ArrayLike) -> FloatArray:
         """The ground acceleration of the first stage (m/s²)."""

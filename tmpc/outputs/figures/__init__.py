@@ -5,21 +5,44 @@
 >>> drawn = draw_all(Inputs(Path("results"), Path("datasets")), Path("figures"))  # doctest: +SKIP
 >>> drawn.paths, drawn.notes  # doctest: +SKIP
 
-=============================  =================================  ======================
-file stem (``.png``, ``.pdf``)  content                            input
-=============================  =================================  ======================
-``fig1_times_upkie``           paper Fig. 1: Upkie, 7 solvers     ``speedups.csv``
-``fig4_times_crazyflie``       paper Fig. 4: Crazyflie            ``speedups.csv``
-``fig5_times_atlas``           paper Fig. 5: Atlas                ``speedups.csv``
-``fig3_reduction``             paper Fig. 3: rows removed         ``accuracy.csv`` /
-                                                                  ``speedups.csv``, cards
-``fig6_accuracy``              paper Fig. 6: six models           ``accuracy.csv``
-``closed_loop_<robot>``        trajectories and per-step time     ``closed_loop.csv``
-``time_breakdown``             stages of TransformerMPC           ``sweep.csv``
-=============================  =================================  ======================
+=============================  =====================================  ==========================
+file stem (``.png``, ``.pdf``)  content                                input
+=============================  =====================================  ==========================
+``fig1_times_upkie``           paper Fig. 1: Upkie, 7 solvers; (a)    ``speedups.csv``,
+                               paper's accounting (with the oracle's  ``accounting.csv``
+                               ceiling), (b) end to end               (optional)
+``fig4_times_crazyflie``       paper Fig. 4: Crazyflie                ``speedups.csv``
+``fig5_times_atlas``           paper Fig. 5: Atlas                    ``speedups.csv``
+``fig3_reduction``             paper Fig. 3: rows removed             ``accuracy.csv`` /
+                                                                      ``speedups.csv``, cards
+``fig6_accuracy``              paper Fig. 6: six models and the       ``accuracy.csv``
+                               naive baselines, both protocols:
+                               exact accuracy (all, non-empty sets),
+                               reduction at the coverage threshold
+``closed_loop_<robot>``        states, inputs with bounds, active     ``closed_loop.csv``,
+                               rows and time per step                 ``closed_loop_signals.csv``
+``time_breakdown``             stages of TransformerMPC               ``sweep.csv``
+``latency``                    p50 / p99 time per QP per method,      ``sweep.csv``
+                               solver and robot
+``pipeline``                   diagram of the pipeline (paper         none
+                               Fig. 2's counterpart)
+``step``                       one MPC step: p50 / p99 per method     ``step.csv``
+                               and robot, closed loop and i.i.d.
+=============================  =====================================  ==========================
+
+Figs. 1, 3, 4, 5, the breakdown and the latency figure show the headline
+protocol: the ``closed_loop`` rows when a CSV has a ``protocol`` column (a CSV
+without one counts as ``iid``); Fig. 6 shows every protocol present, closed
+loop first. ``closed_loop.csv`` is measured on the headline models.
 
 ``nmpc_time_vs_k`` is drawn by ``tmpc bench nmpc`` itself and not redrawn here.
 A missing input skips its figure with a note; nothing else is skipped.
+
+**Adding a figure.** Write a module here with a ``plan(tables)`` function
+returning one :class:`~tmpc.outputs.figures.catalog.Planned` per figure (a
+stem from :func:`stem`, registered in :data:`~tmpc.outputs.figures.catalog.STEMS`
+or ``ROBOT_STEMS``, and a drawing function, or a note when an input is
+missing), and add it to :func:`planners`.
 """
 
 from __future__ import annotations
@@ -27,11 +50,10 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
 from pathlib import Path
-from typing import Any
 
-from tmpc.outputs.schemas import PAPER_FIGURE, ROBOTS, Inputs, ordered
+from tmpc.outputs.figures.catalog import Planned, Tables, stem
+from tmpc.outputs.schemas import Inputs
 
 __all__ = [
     "NMPC_STEM",
@@ -39,23 +61,13 @@ __all__ = [
     "Inputs",
     "add_arguments",
     "draw_all",
+    "planners",
     "run",
     "stem",
 ]
 
 #: The figure ``tmpc bench nmpc`` draws (reused, never redrawn).
 NMPC_STEM = "nmpc_time_vs_k"
-
-
-def stem(kind: str, robot: str | None = None) -> str:
-    """File stem of a figure: ``kind`` in times, reduction, accuracy, closed_loop, breakdown."""
-    if kind == "times":
-        if robot is None:
-            raise ValueError("the timing figures are per robot: pass robot")
-        return f"fig{PAPER_FIGURE.get(robot, 0)}_times_{robot}"
-    if kind == "closed_loop":
-        return f"closed_loop_{robot}"
-    return {"reduction": "fig3_reduction", "accuracy": "fig6_accuracy"}.get(kind, "time_breakdown")
 
 
 @dataclass
@@ -74,51 +86,28 @@ class DrawnFigures:
     notes: list[str] = field(default_factory=list)
 
 
-def _draw(drawn: DrawnFigures, out: Path, name: str, make: Callable[[], Any]) -> None:
-    from tmpc.outputs.figures.style import save
+def planners() -> tuple[Callable[[Tables], list[Planned]], ...]:
+    """Each figure module's ``plan``, in the order the figures are drawn."""
+    from tmpc.outputs.figures import diagram, latency, learning, solve_times, trajectories
+    from tmpc.outputs.figures import step_latency as step
 
-    drawn.paths.extend(save(make(), out, name))
+    return (
+        solve_times.plan, learning.plan, trajectories.plan, latency.plan, diagram.plan, step.plan
+    )  # fmt: skip
 
 
 def draw_all(inputs: Inputs, out: Path) -> DrawnFigures:
     """Every figure whose inputs exist, into ``out``; notes for the others."""
-    from tmpc.outputs.figures.learning import accuracy_figure, reduction_figure, reduction_values
-    from tmpc.outputs.figures.solve_times import breakdown_figure, timing_figure
-    from tmpc.outputs.figures.trajectories import closed_loop_figure
+    from tmpc.outputs.figures.style import save
 
     drawn = DrawnFigures()
-    speedups, sweep = inputs.csv("speedups.csv"), inputs.csv("sweep.csv")
-    accuracy, closed = inputs.csv("accuracy.csv"), inputs.csv("closed_loop.csv")
-    if speedups is None:
-        drawn.notes.append(f"skipped Fig. 1/4/5 (timings): {inputs.path('speedups.csv')} missing")
-    else:
-        for robot in ordered(speedups["robot"], ROBOTS):
-            _draw(drawn, out, stem("times", robot), partial(timing_figure, speedups, robot))
-    cards = inputs.cards()
-    values = reduction_values(accuracy, speedups, cards)
-    if len(values) and values.drop(columns=["robot", "paper"]).notna().any().any():
-        _draw(drawn, out, stem("reduction"), partial(reduction_figure, values))
-    else:
-        drawn.notes.append(
-            "skipped Fig. 3 (reduction): no accuracy.csv, speedups.csv or dataset cards "
-            f"in {inputs.results} / {inputs.data}"
-        )
-    if accuracy is None:
-        drawn.notes.append(f"skipped Fig. 6 (accuracy): {inputs.path('accuracy.csv')} missing")
-    else:
-        _draw(drawn, out, stem("accuracy"), partial(accuracy_figure, accuracy))
-    if closed is None:
-        drawn.notes.append(
-            f"skipped the closed-loop figures: {inputs.path('closed_loop.csv')} missing"
-        )
-    else:
-        for robot in ordered(closed["robot"], ROBOTS):
-            name = stem("closed_loop", robot)
-            _draw(drawn, out, name, partial(closed_loop_figure, closed, robot))
-    if sweep is None or not (sweep["method"] == "tmpc").any():
-        drawn.notes.append(f"skipped the time breakdown: {inputs.path('sweep.csv')} missing")
-    else:
-        _draw(drawn, out, stem("breakdown"), partial(breakdown_figure, sweep))
+    tables = Tables(inputs)
+    for plan in planners():
+        for planned in plan(tables):
+            if planned.draw is None:
+                drawn.notes.append(planned.note)
+            else:
+                drawn.paths.extend(save(planned.draw(), out, planned.stem))
     if not (out / f"{NMPC_STEM}.png").exists():
         drawn.notes.append(f"note: {out / NMPC_STEM}.png is drawn by `tmpc bench nmpc`, not here")
     return drawn

@@ -16,6 +16,7 @@ __all__ = [
     "PAPER_HATCH",
     "PAPER_STYLE",
     "label_bars",
+    "legend_outside",
     "pyplot",
     "save",
 ]
@@ -89,3 +90,11 @@ def label_bars(axis: Any, bars: Any, labels: list[str], fontsize: float = 6.5) -
             fontsize=fontsize,
             rotation=90,
         )
+
+
+def legend_outside(axis: Any, fontsize: float = 7.5, **options: Any) -> Any:
+    """The legend of ``axis`` to the right of its data area (never on top of the data)."""
+    return axis.legend(
+        loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=fontsize,
+        **options,
+    )  # fmt: skip

@@ -1,9 +1,9 @@
-"""Report: the summary of claims, the robots, the machine and provenance, limitations.
+"""Report: the robots, the machine and provenance, limitations.
 
 The robots' sizes are read from the robot registry (:func:`tmpc.robots.load`
-with default configs) and the dataset cards; the machine, versions, dates and
-commits from the ``run.json`` files (:mod:`tmpc.provenance`); the wall time of
-``./reproduce.sh`` from ``results/reproduce_time.json``.
+with default configs) and the dataset cards of each protocol; the machine,
+versions, dates and commits from the ``run.json`` files (:mod:`tmpc.provenance`);
+the wall time of ``./reproduce.sh`` from ``results/reproduce_time.json``.
 """
 
 from __future__ import annotations
@@ -11,126 +11,19 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import pandas as pd
 
 from tmpc import paper
 from tmpc.errors import TmpcError
-from tmpc.experiments.sweep import PIPELINE_METHODS
-from tmpc.outputs.figures.learning import reduction_values
-from tmpc.outputs.report.claims import test_rows
-from tmpc.outputs.report.context import ReportContext, certified, number, pct, table, times
-from tmpc.outputs.schemas import ROBOTS, ordered
+from tmpc.outputs.report.context import ReportContext, number, pct, table
+from tmpc.outputs.schemas import ROBOTS
 
-__all__ = ["limitations_section", "provenance_section", "robots_section", "summary_section"]
+__all__ = ["limitations_section", "provenance_section", "robots_section"]
 
 #: run.json folders of the results, in the order they are listed.
 RUN_FOLDERS = ("sweep_run", "closed_loop_run", "nmpc_run", "solvers_run")
 
 
-def _span(values: pd.Series) -> str:
-    values = values.dropna()
-    if not len(values):
-        return "–"
-    return f"{times(values.min())}–{times(values.max())}"
-
-
-def summary_section(ctx: ReportContext) -> list[str]:
-    """One row per claim: the paper's figure, ours, where the details are."""
-    rows: list[list[str]] = []
-    speedups = ctx.csv("speedups.csv")
-    for robot in ordered(speedups["robot"] if speedups is not None else [], ROBOTS):
-        block = speedups[speedups["robot"] == robot]  # type: ignore[index]
-        rows.append(
-            [f"time, {robot} (speedup range over 7 solvers)", _span(block["paper_speedup"]),
-             f"formula {_span(block['speedup_tmpc_paper'])}; end to end "
-             f"{_span(block['speedup_tmpc'])}", "§1"]
-        )  # fmt: skip
-    if speedups is not None:
-        rows += _fastest_rows(speedups)
-    reduction = reduction_values(ctx.csv("accuracy.csv"), speedups, ctx.cards)
-    for _, row in reduction.iterrows():
-        rows.append(
-            [f"reduction, {row['robot']}", pct(row["paper"], True),
-             pct(row.get("predicted", row.get("sweep", np.nan)), True), "§2"]
-        )  # fmt: skip
-    accuracy = ctx.csv("accuracy.csv")
-    if accuracy is not None:
-        half = test_rows(accuracy)
-        half = half[
-            (half["model"] == "transformer") & (half["threshold_kind"].astype(str) == "0.5")
-        ]
-        half = half.set_index("robot").loc[ordered(half["robot"], ROBOTS)].reset_index()
-        for _, row in half.iterrows():
-            rows.append(
-                [f"transformer exact accuracy, {row['robot']}",
-                 pct(paper.ACCURACY["transformer"].get(str(row["robot"]), np.nan), True),
-                 pct(row["exact_accuracy"]), "§3"]
-            )  # fmt: skip
-    sweep = ctx.csv("sweep.csv")
-    if sweep is not None:
-        pipeline = sweep[sweep["method"].isin(PIPELINE_METHODS)]
-        bad = int((~certified(pipeline)).sum())
-        rows.append(
-            [
-                "no loss: uncertified TransformerMPC answers",
-                "(not stated)",
-                f"{bad} of {len(pipeline)}",
-                "§4",
-            ]
-        )
-    rows += _loop_rows(ctx)
-    if not rows:
-        return ["## Summary", "", "*No results yet: run `./reproduce.sh`.*", ""]
-    return [
-        "## Summary",
-        "",
-        *table(["claim", "paper", "ours", "details"], rows, "lll"),
-    ]
-
-
-def _fastest_rows(speedups: pd.DataFrame) -> list[list[str]]:
-    """Summary rows: the best TransformerMPC backend against the fastest plain solver."""
-    from tmpc.outputs.report.per_solver import fastest
-
-    rows = []
-    for robot, best in fastest(speedups).items():
-        (full_solver, full), (hot_solver, hot) = best["full"], best["full_hot"]
-        (tmpc_solver, tmpc), (kkt_solver, kkt) = best["tmpc"], best["kkt"]
-        hot_solver_kkt, hot_kkt = best["kkt_hot"]
-        if np.isfinite(hot_kkt) and not hot_kkt >= kkt:
-            kkt_solver, kkt = f"{hot_solver_kkt}, hot fallback", hot_kkt
-        hot_text = f"; over {hot_solver} hot {times(hot / tmpc)} / {times(hot / kkt)}"
-        rows.append(
-            [f"end to end over the fastest plain solver, {robot}", "(not compared)",
-             f"tmpc ({tmpc_solver}) {times(full / tmpc)}, analytic ({kkt_solver}) "
-             f"{times(full / kkt)} over {full_solver} cold"
-             + (hot_text if np.isfinite(hot) else ""), "§1"]
-        )  # fmt: skip
-    return rows
-
-
-def _loop_rows(ctx: ReportContext) -> list[list[str]]:
-    """Summary rows of the closed loops and of the NMPC benchmark."""
-    rows = []
-    closed = ctx.csv("closed_loop.csv")
-    if closed is not None:
-        from tmpc.experiments.closed_loop import trajectory_gaps
-
-        gap = trajectory_gaps(closed)["max_state_gap"].max()
-        rows.append(["no loss: largest closed-loop state gap", "(not stated)", number(gap), "§4"])
-    nmpc = ctx.csv("nmpc.csv")
-    if nmpc is not None:
-        from tmpc.experiments.nmpc import summarise
-
-        summary = summarise(nmpc)
-        k = summary["obstacles"].max()
-        learned = summary[(summary["obstacles"] == k) & (summary["method"] == "learned")]
-        value = times(learned["speedup"].iloc[0]) if len(learned) else "–"
-        rows.append([f"NMPC speedup, learned removal, K = {k}", "(no number)", value, "§5"])
-    return rows
-
-
-def _robot_row(name: str, card: dict[str, Any] | None) -> list[str]:
+def _robot_row(name: str) -> list[str]:
     states, inputs = paper.ROBOT_DIMENSIONS.get(name, (np.nan, np.nan))
     try:
         from tmpc.robots import load
@@ -140,32 +33,44 @@ def _robot_row(name: str, card: dict[str, Any] | None) -> list[str]:
         horizon = str(getattr(robot, "horizon", "–"))
     except (TmpcError, AttributeError):
         ours, horizon = "–", "–"
-    problem = (card or {}).get("problem", {})
-    stats = (card or {}).get("active_sets", {})
-    stored = (card or {}).get("instances", {}).get("stored", "–")
+    return [name, f"{states} / {inputs}", ours, horizon]
+
+
+def _dataset_row(ctx: ReportContext, protocol: str, name: str, card: dict[str, Any]) -> list[str]:
+    problem, stats = card.get("problem", {}), card.get("active_sets", {})
+    generation = card.get("config", {}).get("generation", {})
+    steps = generation.get("episode_steps", "–") if protocol == "closed_loop" else "–"
     return [
-        name, f"{states} / {inputs}", ours, horizon,
+        ctx.name(protocol), name,
         f"{problem.get('n_variables', '–')}, {problem.get('n_rows', '–')}, "
         f"{problem.get('n_params', '–')}",
-        str(stored), number(stats.get("mean_active")), pct(stats.get("fraction_empty")),
+        str(card.get("instances", {}).get("stored", "–")), str(steps),
+        number(stats.get("mean_active")), pct(stats.get("fraction_empty")),
         str(stats.get("distinct_active_sets", "–")),
     ]  # fmt: skip
 
 
 def robots_section(ctx: ReportContext) -> list[str]:
-    """Section 6: the three MPC problems, ours beside the paper's statement."""
-    rows = [_robot_row(name, ctx.cards.get(name)) for name in ROBOTS]
+    """Section 6: the three MPC problems, ours beside the paper's statement, and each
+    protocol's datasets."""
+    datasets = [
+        _dataset_row(ctx, protocol, name, card)
+        for protocol in ctx.protocols() or [ctx.headline]
+        for name, card in ctx.cards_of(protocol).items()
+    ]
     upkie = ctx.cards.get("upkie", {}).get("problem", {})
     return [
         "## 6. The robots",
         "",
-        *table(
-            ["robot", "paper: states / inputs", "ours: states / inputs", "horizon",
-             "QP n, m, d", "dataset instances", "mean active rows", "empty active set",
-             "distinct active sets"],
-            rows,
-            "l",
-        ),
+        *table(["robot", "paper: states / inputs", "ours: states / inputs", "horizon"],
+               [_robot_row(name) for name in ROBOTS], "l"),
+        "The datasets of each protocol (dataset cards; closed loop: steps per episode; the "
+        "share of empty active sets grows with it, since longer episodes spend more steps near "
+        "the target, where no constraint is active):",
+        "",
+        *table(["protocol", "robot", "QP n, m, d", "instances", "steps per episode",
+                "mean active rows", "empty active set", "distinct active sets"],
+               datasets, "ll"),
         "The paper's Upkie has \"15 states and 7 control inputs\", citing the ProxQP paper and "
         "qpbenchmark; no public Upkie model has that size. Every public Upkie MPC — Upkie's "
         "balancer, the ProxQP paper's benchmark and qpbenchmark's WHLIPBAL problems — is the "
@@ -183,9 +88,10 @@ def _runs(ctx: ReportContext) -> list[tuple[str, dict[str, Any]]]:
     inference = ctx.inputs.json("inference.run.json")
     if inference is not None:
         runs.append(("results/inference.run.json", inference))
-    for robot, card in ctx.cards.items():
-        if isinstance(card.get("provenance"), dict):
-            runs.append((f"dataset {robot}", card["provenance"]))
+    for protocol in ctx.protocols() or [ctx.headline]:
+        for robot, card in ctx.cards_of(protocol).items():
+            if isinstance(card.get("provenance"), dict):
+                runs.append((f"dataset {protocol}/{robot}", card["provenance"]))
     return runs
 
 
@@ -231,9 +137,15 @@ def limitations_section(ctx: ReportContext) -> list[str]:
         "is what the formula needs.",
         "The paper's accuracy metric is undefined (section 3); the exact-set reading is the "
         "strictest one.",
+        "The paper describes closed-loop tasks but not how long its episodes are nor where "
+        "they start; tmpc's closed-loop protocol runs episodes of a fixed number of steps "
+        "(section 6) from each robot's initial-state box, and the share of empty active sets, "
+        "hence what an exact accuracy means, depends on that length.",
         "Linear-MPC inference and solves run on the CPU; the GPU is only used, when present, "
         "in the NMPC benchmark.",
     ]
     if n is not None:
-        items.insert(1, f"At least {n} test problems per robot × solver cell (the paper: 500).")
+        items.insert(
+            1, f"At least {n} test problems per protocol × robot × solver cell (the paper: 500)."
+        )
     return ["## 8. Limitations", "", *(f"- {item}" for item in items), ""]

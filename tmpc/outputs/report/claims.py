@@ -11,40 +11,45 @@ import numpy as np
 import pandas as pd
 
 from tmpc import paper
-from tmpc.outputs.figures import stem
 from tmpc.outputs.figures.learning import reduction_values
 from tmpc.outputs.report.context import ReportContext, number, pct, table
 from tmpc.outputs.schemas import MODELS, NAIVE_MODELS, ROBOT_LABELS, ROBOTS, ordered
 
-__all__ = ["accuracy_section", "reduction_section", "test_rows"]
+__all__ = ["ACCURACY_COLUMNS", "accuracy_section", "reduction_section", "scores", "test_rows"]
 
 
 def reduction_section(ctx: ReportContext) -> list[str]:
-    """Section 2: ours beside the paper's Fig. 3, with the bound an exact prediction reaches."""
+    """Section 2: ours beside the paper's Fig. 3 per protocol, with the bound an exact
+    prediction reaches."""
     lines = ["## 2. Reduction of inactive constraints (the paper's Fig. 3)", ""]
-    values = reduction_values(ctx.csv("accuracy.csv"), ctx.csv("speedups.csv"), ctx.cards)
-    if not len(values):
-        return lines + ctx.missing("accuracy.csv", "tmpc train")
     rows = []
-    for _, row in values.iterrows():
-        ours = row.get("predicted", np.nan)
-        rows.append(
-            [row["robot"], pct(ours, True), pct(row.get("sweep", np.nan), True),
-             pct(row.get("truly_inactive", np.nan), True), pct(row["paper"], True),
-             number(ours - row["paper"], 3) if np.isfinite(ours) else "–"]
+    for protocol in ctx.protocols() or [ctx.headline]:
+        values = reduction_values(
+            ctx.frame("accuracy.csv", protocol), ctx.frame("speedups.csv", protocol),
+            ctx.cards_of(protocol),
         )  # fmt: skip
+        for _, row in values.iterrows():
+            ours = row.get("predicted", np.nan)
+            gap = number(ours - row["paper"], 3) if np.isfinite(ours) else "–"
+            rows.append(
+                [ctx.name(protocol), row["robot"], pct(ours, True),
+                 pct(row.get("sweep", np.nan), True), pct(row.get("truly_inactive", np.nan), True),
+                 pct(row["paper"], True), gap]
+            )  # fmt: skip
+    if not rows:
+        return lines + ctx.missing("accuracy.csv", "tmpc train")
     lines += [
-        *ctx.figure(stem("reduction"), "reduction of inactive constraints"),
-        "Percent of the QP's inequality rows removed before the reduced solve: predicted by the "
-        "transformer at its coverage threshold (test split, `accuracy.csv`), removed in the sweep "
-        "(`speedups.csv`), the rows truly inactive at the optimum (dataset card: the most an "
-        "exact prediction can remove), and the paper's:",
+        *ctx.figure_of("reduction", "reduction of inactive constraints"),
+        "Percent of the QP's inequality rows removed before the reduced solve, per protocol: "
+        "predicted by the transformer at its coverage threshold (test split, `accuracy.csv`), "
+        "removed in the sweep (`speedups.csv`), the rows truly inactive at the optimum (dataset "
+        "card: the most an exact prediction can remove), and the paper's:",
         "",
         *table(
-            ["robot", "ours (predicted)", "ours (sweep)", "truly inactive", "paper",
-             "ours − paper [points]"],
+            ["protocol", "robot", "ours: predicted [%]", "ours: sweep [%]",
+             "truly inactive [%]", "paper [%]", "ours − paper [points]"],
             rows,
-            "l",
+            "ll",
         ),
     ]  # fmt: skip
     return lines + _reduction_reasons(ctx)
@@ -52,14 +57,17 @@ def reduction_section(ctx: ReportContext) -> list[str]:
 
 def _reduction_reasons(ctx: ReportContext) -> list[str]:
     cells = []
-    for robot in ordered(ctx.cards, ROBOTS):
-        stats = ctx.cards[robot].get("active_sets", {})
-        rows = ctx.cards[robot].get("problem", {}).get("n_rows")
-        if "mean_active" in stats and rows:
-            cells.append(
-                f"{robot} {number(stats['mean_active'])} of {rows} rows active on average "
-                f"({pct(stats.get('fraction_empty'))} of the problems with none)"
-            )
+    for protocol in ctx.protocols() or [ctx.headline]:
+        cards = ctx.cards_of(protocol)
+        for robot in ordered(cards, ROBOTS):
+            stats = cards[robot].get("active_sets", {})
+            rows = cards[robot].get("problem", {}).get("n_rows")
+            if "mean_active" in stats and rows:
+                cells.append(
+                    f"{robot} ({ctx.name(protocol)}) {number(stats['mean_active'])} of {rows} "
+                    f"rows active on average, {pct(stats.get('fraction_empty'))} of the problems "
+                    "with none"
+                )
     if not cells:
         return []
     return [
@@ -81,59 +89,95 @@ def test_rows(accuracy: pd.DataFrame) -> pd.DataFrame:
     return accuracy
 
 
+def scores(
+    accuracy: pd.DataFrame | None, model: str, column: str, kind: str = "0.5"
+) -> dict[str, float]:
+    """Robot → ``column`` of ``model`` at the threshold ``kind`` on the test split
+    (robots without the value left out)."""
+    if accuracy is None or column not in accuracy.columns:
+        return {}
+    rows = test_rows(accuracy)
+    rows = rows[(rows["model"] == model) & (rows["threshold_kind"].astype(str) == kind)]
+    values = {str(r): float(v) for r, v in zip(rows["robot"], rows[column], strict=True)}
+    return {r: values[r] for r in ordered(values, ROBOTS) if np.isfinite(values[r])}
+
+
+#: Columns of the accuracy tables: heading → (``accuracy.csv`` column, threshold kind).
+ACCURACY_COLUMNS: dict[str, tuple[str, str]] = {
+    "exact accuracy @0.5": ("exact_accuracy", "0.5"),
+    "paper (Fig. 6)": ("", ""),
+    "exact accuracy, non-empty sets @0.5": ("exact_accuracy_nonempty", "0.5"),
+    "exact accuracy, unseen sets @0.5": ("exact_accuracy_unseen", "0.5"),
+    "coverage @cov": ("coverage", "coverage"),
+    "reduction @cov": ("reduction", "coverage"),
+}
+
+
 def _accuracy_table(block: pd.DataFrame, robot: str) -> list[str]:
     by_kind = {str(k): g.set_index("model") for k, g in block.groupby("threshold_kind")}
-    half, cover = by_kind.get("0.5"), by_kind.get("coverage")
     rows = []
     for model in [m for m in (*MODELS, *NAIVE_MODELS) if m in set(block["model"])]:
+        row = [model if model in MODELS else f"{model} (baseline)"]
+        for column, kind in ACCURACY_COLUMNS.values():
+            frame = by_kind.get(kind)
+            if not column:
+                row.append(pct(paper.ACCURACY.get(model, {}).get(robot, np.nan), True))
+            elif frame is None or model not in frame.index or column not in frame.columns:
+                row.append("–")
+            else:
+                row.append(pct(frame.loc[model, column]))
+        rows.append(row)
+    return table(["model", *ACCURACY_COLUMNS], rows, "l")
 
-        def value(frame: pd.DataFrame | None, column: str, m: str = model) -> float:
-            if frame is None or m not in frame.index or column not in frame.columns:
-                return np.nan
-            return float(frame.loc[m, column])
 
-        rows.append(
-            [model, pct(value(half, "exact_accuracy")),
-             pct(paper.ACCURACY.get(model, {}).get(robot, np.nan), True),
-             pct(value(cover, "exact_accuracy")), pct(value(cover, "coverage")),
-             pct(value(cover, "reduction")), pct(value(half, "row_accuracy")),
-             number(value(half, "f1"))]
-        )  # fmt: skip
-    return table(
-        ["model", "exact @0.5", "paper", "exact @cov", "coverage @cov", "reduction @cov",
-         "row accuracy @0.5", "F1 @0.5"],
-        rows,
-        "l",
-    )  # fmt: skip
+def _shares(block: pd.DataFrame) -> str:
+    """The test split's size and the shares of its non-empty and unseen sets."""
+    first = block.iloc[0]
+    parts = [f"{int(first['instances'])} test problems" if "instances" in block else ""]
+    for column, name in (("share_nonempty", "non-empty"), ("share_unseen", "unseen")):
+        if column in block and np.isfinite(float(first[column])):
+            parts.append(f"{pct(first[column])} {name}")
+    return ", ".join(p for p in parts if p)
 
 
 def accuracy_section(ctx: ReportContext) -> list[str]:
-    """Section 3: the six models beside the paper's Fig. 6, and what "accuracy" means."""
+    """Section 3: the six models and the naive baselines per protocol, beside the paper's
+    Fig. 6, and what "accuracy" means."""
     lines = ["## 3. Accuracy of active-constraint prediction (the paper's Fig. 6)", ""]
-    accuracy = ctx.csv("accuracy.csv")
-    if accuracy is None:
+    if ctx.csv("accuracy.csv") is None:
         return lines + ctx.missing("accuracy.csv", "tmpc train")
-    test = test_rows(accuracy)
     lines += [
-        *ctx.figure(stem("accuracy"), "accuracy of the six models"),
-        "All on the test split of the paper's 80/20 protocol. *exact*: the fraction of test "
-        "problems whose predicted active set equals the true one; *coverage*: the fraction "
-        "whose predicted set contains the true one (then the reduced QP has the full QP's "
-        "optimum, Lemma 1); *reduction*: the mean share of rows removed; *@0.5*: rows with "
-        "probability ≥ 0.5 predicted active; *@cov*: the threshold chosen on the validation "
-        "split to cover the target share of it (what the pipeline uses).",
+        *ctx.figure_of("accuracy", "accuracy of the six models"),
+        "All on the test split (closed loop: split by episode, so no episode is in two "
+        "splits). *@0.5*: rows with probability ≥ 0.5 predicted active; *@cov*: the threshold "
+        "chosen on the validation split to cover the target share of it (what the controller "
+        "uses). *Exact accuracy*: the fraction of test problems whose predicted active set "
+        "equals the true one; *non-empty sets*: only the problems with at least one active row; "
+        "*unseen sets*: only those whose true active set never occurs in the training split; "
+        "*coverage*: the fraction whose predicted set contains the true one (then the reduced "
+        "QP has the full QP's optimum, Lemma 1); *reduction*: the mean share of rows removed. "
+        "Baselines: *all_inactive* always predicts the empty set, *most_frequent* the training "
+        "split's most frequent set, *previous_shifted* (closed loop) the previous step's true "
+        "active set shifted by one MPC stage. The paper's column is its Fig. 6, whose "
+        "metric it does not define.",
         "",
     ]
-    for robot in ordered(test["robot"], ROBOTS):
-        lines += [f"**{ROBOT_LABELS.get(robot, robot)}**", ""]
-        lines += _accuracy_table(test[test["robot"] == robot], robot)
-    return lines + _accuracy_reasons(test)
+    for protocol in ctx.protocols("accuracy.csv"):
+        frame = ctx.frame("accuracy.csv", protocol)
+        if frame is None:
+            continue
+        test = test_rows(frame)
+        lines += [f"### Accuracy, {ctx.label(protocol, long=True)}", ""]
+        for robot in ordered(test["robot"], ROBOTS):
+            block = test[test["robot"] == robot]
+            lines += [f"**{ROBOT_LABELS.get(robot, robot)}** ({_shares(block)})", ""]
+            lines += _accuracy_table(block, robot)
+        lines += _accuracy_reasons(test) if protocol == ctx.headline else []
+    return lines
 
 
 def _accuracy_reasons(test: pd.DataFrame) -> list[str]:
     half = test[test["threshold_kind"].astype(str) == "0.5"]
-    half = half.assign(_order=half["robot"].map({r: i for i, r in enumerate(ROBOTS)}))
-    half = half.sort_values(["_order", "model"], kind="stable")
     lines = [
         'How "accuracy" is defined matters more than the model. The paper plots a '
         '"percentage accuracy for inactive constraint removal" without defining it; we read it '
@@ -146,9 +190,9 @@ def _accuracy_reasons(test: pd.DataFrame) -> list[str]:
             f"{pct(learned['row_accuracy'].min())} and {pct(learned['row_accuracy'].max())} for "
             "every model, because most rows are inactive in every problem."
         )
-    naive = half[half["model"] == "all_inactive"]
-    if len(naive):
-        cells = [f"{r['robot']} {pct(r['exact_accuracy'])}" for _, r in naive.iterrows()]
+    naive = scores(test, "all_inactive", "exact_accuracy")
+    if naive:
+        cells = [f"{robot} {pct(value)}" for robot, value in naive.items()]
         lines.append(
             " Exact accuracy also rewards easy datasets: predicting *no* active row is exactly "
             "right on every problem whose optimum is unconstrained — " + ", ".join(cells) + "."
@@ -158,12 +202,10 @@ def _accuracy_reasons(test: pd.DataFrame) -> list[str]:
         "threshold trades a little reduction for it. The pipeline's correctness never depends on "
         "either: every answer is verified against all rows and repaired or re-solved."
     )
-    transformer = half[half["model"] == "transformer"]
-    reference = paper.ACCURACY["transformer"]
+    ours, reference = scores(test, "transformer", "exact_accuracy"), paper.ACCURACY["transformer"]
     gaps = [
-        f"{r['robot']} {pct(r['exact_accuracy'])} vs "
-        f"{pct(reference.get(str(r['robot']), np.nan), True)}"
-        for _, r in transformer.iterrows()
+        f"{robot} {pct(value)} vs {pct(reference.get(robot, np.nan), True)}"
+        for robot, value in ours.items()
     ]
     if gaps:
         lines.append(" Transformer, ours vs the paper's: " + "; ".join(gaps) + ".")

@@ -8,6 +8,13 @@ write numbers in one style everywhere (the tests parse them back):
 * times in milliseconds, four significant digits (``0.1234``);
 * speedups as ``3.11×`` (two decimals);
 * fractions as percentages with one decimal (``93.6 %``).
+
+``sweep.csv``, ``speedups.csv`` and ``accuracy.csv`` hold both protocols
+(:data:`tmpc.outputs.schemas.PROTOCOL_LABELS`): :meth:`ReportContext.frame`
+returns one protocol's rows, :attr:`ReportContext.headline` names the
+protocol compared with the paper (``closed_loop`` when measured) and
+:meth:`ReportContext.protocols` lists those measured, headline first. Paths
+written into the report are portable (:func:`tmpc.provenance.portable_path`).
 """
 
 from __future__ import annotations
@@ -21,9 +28,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from tmpc.outputs.schemas import Inputs
+from tmpc.outputs.schemas import HEADLINE_PROTOCOL, PROTOCOL_LABELS, Inputs, ordered, with_protocol
+from tmpc.provenance import portable_path
 
 __all__ = ["ReportContext", "certified", "ms", "number", "pct", "table", "times"]
+
+#: The CSVs with a ``protocol`` column.
+PROTOCOL_CSVS = ("speedups.csv", "accuracy.csv", "sweep.csv")
+#: Protocol names in running text.
+_SHORT_NAMES = {"closed_loop": "closed loop", "iid": "i.i.d."}
 
 
 def ms(seconds: Any) -> str:
@@ -94,20 +107,70 @@ class ReportContext:
     figures: Path
     out: Path
     _frames: dict[str, pd.DataFrame | None] = field(default_factory=dict, repr=False)
-    _cards: dict[str, dict[str, Any]] | None = field(default=None, repr=False)
+    _cards: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict, repr=False)
 
     def csv(self, name: str) -> pd.DataFrame | None:
-        """``results/<name>`` (read once), or ``None`` when absent."""
+        """``results/<name>`` (read once), or ``None`` when absent; the CSVs of
+        :data:`PROTOCOL_CSVS` always with a ``protocol`` column."""
         if name not in self._frames:
-            self._frames[name] = self.inputs.csv(name)
+            frame = self.inputs.csv(name)
+            if frame is not None and name in PROTOCOL_CSVS:
+                frame = with_protocol(frame)
+            self._frames[name] = frame
         return self._frames[name]
+
+    def frame(self, name: str, protocol: str) -> pd.DataFrame | None:
+        """The rows of ``protocol`` in ``results/<name>``; ``None`` when there are none."""
+        frame = self.csv(name)
+        if frame is None:
+            return None
+        rows = frame[frame["protocol"] == protocol]
+        return rows if len(rows) else None
+
+    def protocols(self, name: str | None = None) -> list[str]:
+        """Protocols measured in ``name`` (default: in any of :data:`PROTOCOL_CSVS`),
+        headline first."""
+        names = PROTOCOL_CSVS if name is None else (name,)
+        found = [p for n in names if (f := self.csv(n)) is not None for p in f["protocol"]]
+        return ordered(found, dict.fromkeys((self.headline, *PROTOCOL_LABELS)))
+
+    @property
+    def headline(self) -> str:
+        """The protocol compared with the paper: ``closed_loop`` when any CSV has it,
+        else the first one measured."""
+        found = [p for n in PROTOCOL_CSVS if (f := self.csv(n)) is not None for p in f["protocol"]]
+        present = ordered(found, tuple(PROTOCOL_LABELS))
+        return HEADLINE_PROTOCOL if HEADLINE_PROTOCOL in present or not present else present[0]
+
+    def name(self, protocol: str) -> str:
+        """``protocol`` in running text: ``closed-loop``, ``i.i.d.``."""
+        return _SHORT_NAMES.get(protocol, protocol).replace(" ", "-")
+
+    def label(self, protocol: str, long: bool = False) -> str:
+        """``protocol`` for a heading: its name and its role (``long``: and what it is)."""
+        role = "the paper's protocol" if protocol == HEADLINE_PROTOCOL else "generalisation"
+        if long:
+            return f"{PROTOCOL_LABELS.get(protocol, protocol)}, {role}"
+        return f"{_SHORT_NAMES.get(protocol, protocol)} ({role})"
+
+    def cards_of(self, protocol: str) -> dict[str, dict[str, Any]]:
+        """The dataset cards of ``protocol`` by robot (read once); cards written before
+        the protocols (``<data>/<robot>``) count as ``iid``."""
+        if protocol not in self._cards:
+            cards = self.inputs.cards(protocol=protocol)
+            if not cards and protocol == "iid":
+                cards = self.inputs.cards()
+            self._cards[protocol] = cards
+        return self._cards[protocol]
 
     @property
     def cards(self) -> dict[str, dict[str, Any]]:
-        """The dataset cards by robot (read once)."""
-        if self._cards is None:
-            self._cards = self.inputs.cards()
-        return self._cards
+        """The dataset cards of the headline protocol by robot."""
+        return self.cards_of(self.headline)
+
+    def shown(self, path: Path) -> str:
+        """``path`` as the report writes it: never absolute (``portable_path``)."""
+        return portable_path(path)
 
     def figure(self, stem: str, caption: str, command: str = "tmpc figures") -> list[str]:
         """The Markdown image of ``figures/<stem>.png``, or a line saying it is missing."""
@@ -117,10 +180,22 @@ class ReportContext:
         relative = os.path.relpath(path.resolve(), self.out.parent.resolve())
         return [f"![{caption}]({Path(relative).as_posix()})", ""]
 
+    def figure_of(self, kind: str, caption: str, robot: str | None = None) -> list[str]:
+        """:meth:`figure` of the figure kind ``kind`` (:func:`tmpc.outputs.figures.stem`);
+        nothing when this tmpc draws no such figure."""
+        from tmpc.outputs.figures import stem
+
+        try:
+            name = stem(kind, robot) if robot is not None else stem(kind)
+        except ValueError:
+            return []
+        return self.figure(name, caption)
+
     def missing(self, name: str, command: str) -> list[str]:
         """The sentence of a section whose input is absent."""
         return [
-            f"*Not measured yet: `{self.inputs.path(name)}` does not exist (it is written by "
+            f"*Not measured yet: `{self.shown(self.inputs.results)}/{name}` does not exist (it is "
+            "written by "
             f"`{command}`). This section fills in when it does.*",
             "",
         ]

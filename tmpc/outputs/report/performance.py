@@ -14,35 +14,38 @@ import numpy as np
 import pandas as pd
 
 from tmpc.experiments.sweep import PIPELINE_METHODS
-from tmpc.outputs.figures import NMPC_STEM, stem
+from tmpc.outputs.figures import NMPC_STEM
 from tmpc.outputs.report.context import ReportContext, certified, ms, number, pct, table, times
 from tmpc.outputs.schemas import ROBOTS, SOLVERS, ordered
 
 __all__ = ["nmpc_section", "no_loss_section"]
 
 
-def _sweep_lines(sweep: pd.DataFrame) -> list[str]:
+def _sweep_lines(ctx: ReportContext, sweep: pd.DataFrame) -> list[str]:
     ok = certified(sweep)
     rows = []
-    for method, block in sweep.groupby("method", sort=False):
-        good = block[certified(block)]
-        rows.append(
-            [method, len(block), int((~certified(block)).sum()),
-             number(good["dz"].max()) if "dz" in good else "–",
-             number(good["objective_gap"].max()) if "objective_gap" in good else "–"]
-        )  # fmt: skip
+    for protocol in ctx.protocols("sweep.csv"):
+        block = sweep[sweep["protocol"] == protocol]
+        for method, answers in block.groupby("method", sort=False):
+            good = answers[certified(answers)]
+            rows.append(
+                [ctx.name(protocol), method, len(answers), int((~certified(answers)).sum()),
+                 number(good["dz"].max()) if "dz" in good else "–",
+                 number(good["objective_gap"].max()) if "objective_gap" in good else "–"]
+            )  # fmt: skip
     pipeline = sweep[sweep["method"].isin(PIPELINE_METHODS)]
     uncertified = int((~certified(pipeline)).sum())
     return [
-        f"**The sweep.** {int(ok.sum())} of {len(sweep)} timed answers are certified "
-        f"optimal for the original QP; TransformerMPC, the oracle and the analytic path returned "
-        f"**{uncertified} uncertified answer{'' if uncertified == 1 else 's'}** (a pipeline "
-        "that cannot certify even the full QP raises instead of answering, and the sweep "
-        "records that as a failure row). Per "
-        "method, the largest distance to the dataset's optimum, Δz = ‖z − z*‖∞ / max(1, "
-        "‖z*‖∞), and the largest relative objective gap, over certified answers:",
+        f"**The sweep.** {int(ok.sum())} of {len(sweep)} timed answers (both protocols) are "
+        f"certified optimal for the original QP; TransformerMPC, the oracle and the analytic "
+        f"path returned **{uncertified} uncertified answer{'' if uncertified == 1 else 's'}** (a "
+        "pipeline that cannot certify even the full QP raises instead of answering, and the "
+        "sweep records that as a failure row). Per protocol and method, the largest distance to "
+        "the dataset's optimum, Δz = ‖z − z*‖∞ / max(1, ‖z*‖∞), and the largest relative "
+        "objective gap, over certified answers:",
         "",
-        *table(["method", "answers", "uncertified", "max Δz", "max objective gap"], rows, "l"),
+        *table(["protocol", "method", "answers", "uncertified", "max Δz", "max objective gap"],
+               rows, "ll"),
     ]  # fmt: skip
 
 
@@ -61,18 +64,20 @@ def _closed_loop_lines(ctx: ReportContext, frame: pd.DataFrame) -> list[str]:
         )  # fmt: skip
     lines = [
         "**Closed loop.** Each robot simulated on its own dynamics from the same initial states, "
-        "once with the full QP and once with TransformerMPC on the same backend "
-        "(`closed_loop.csv`). The trajectories agree to solver tolerance:",
+        "once with the full QP and once with TransformerMPC on the same backend, with the "
+        f"models of the {ctx.name(ctx.headline)} protocol (`closed_loop.csv`; mean solve time per "
+        "step, × the ratio of the means). The trajectories agree to solver tolerance:",
         "",
         *table(
-            ["robot", "episodes", "max state gap", "full ms/step", "tmpc ms/step", "×",
+            ["robot", "episodes", "max state gap", "full [ms/step, mean]",
+             "tmpc [ms/step, mean]", "× (ratio of means)",
              "steps answered by the first reduced QP"],
             rows,
             "l",
         ),
     ]  # fmt: skip
     for robot in ordered(gaps["robot"], ROBOTS):
-        lines += ctx.figure(stem("closed_loop", robot), f"{robot} closed loop")
+        lines += ctx.figure_of("closed_loop", f"{robot} closed loop", robot)
     return lines
 
 
@@ -119,7 +124,9 @@ def no_loss_section(ctx: ReportContext) -> list[str]:
     ]
     sweep = ctx.csv("sweep.csv")
     lines += (
-        _sweep_lines(sweep) if sweep is not None else ctx.missing("sweep.csv", "tmpc bench sweep")
+        _sweep_lines(ctx, sweep)
+        if sweep is not None
+        else ctx.missing("sweep.csv", "tmpc bench sweep")
     )
     closed = ctx.csv("closed_loop.csv")
     if closed is None:
@@ -151,16 +158,39 @@ def nmpc_section(ctx: ReportContext) -> list[str]:
     from tmpc.experiments.nmpc import summarise
 
     summary = summarise(frame)
-    columns = ["obstacles", "method", "device", "n", "median_ms", "speedup", "success_%",
-               "kkt_%", "kept", "worse_%", "better_%"]  # fmt: skip
-    present = [c for c in columns if c in summary.columns]
-    rows = [[_plain(row[c]) for c in present] for _, row in summary.iterrows()]
     lines += [
         *ctx.figure(NMPC_STEM, "NMPC time vs number of obstacles", "tmpc bench nmpc"),
-        *table(present, rows, "ll"),
+        "Per number of obstacles K and method: the mean and the median wall time per scene, "
+        "each with its speedup over the full NMPC computed from the same statistic:",
+        "",
+        *_nmpc_table(summary, frame),
         *_nmpc_reasons(summary, ctx, frame),
     ]
     return lines
+
+
+#: ``summarise`` column → heading of the NMPC table (the two speedups are added).
+NMPC_COLUMNS = {
+    "obstacles": "K", "method": "method", "device": "device", "n": "scenes",
+    "mean_ms": "mean [ms]", "speedup": "× (ratio of means)", "median_ms": "median [ms]",
+    "median_speedup": "× (ratio of medians)", "success_%": "success [%]",
+    "kkt_%": "KKT points [%]", "kept": "kept obstacles (mean)", "worse_%": "worse [%]",
+    "better_%": "better [%]",
+}  # fmt: skip
+
+
+def _nmpc_table(summary: pd.DataFrame, frame: pd.DataFrame) -> list[str]:
+    """The NMPC summary with the speedup of medians beside the speedup of means."""
+    full = frame[frame["method"] == "full"].groupby("obstacles")["seconds_total"].median()
+    summary = summary.assign(
+        median_speedup=1e3 * summary["obstacles"].map(full) / summary["median_ms"]
+    )
+    present = [c for c in NMPC_COLUMNS if c in summary.columns]
+    rows = [
+        [times(row[c]) if c.endswith("speedup") else _plain(row[c]) for c in present]
+        for _, row in summary.iterrows()
+    ]
+    return table([NMPC_COLUMNS[c] for c in present], rows, "lll")
 
 
 def _plain(value: object) -> str:
@@ -196,7 +226,8 @@ def _nmpc_reasons(summary: pd.DataFrame, ctx: ReportContext, frame: pd.DataFrame
     gpu = (info.get("devices") or {}).get("cuda")
     text = (
         f"At K = {k} obstacles, learned removal answers {times(get('learned', 'speedup'))} "
-        f"faster than the full NMPC (mean times), {_feasibility_claim(frame, k, 'learned')} "
+        f"faster than the full NMPC (ratio of mean times), "
+        f"{_feasibility_claim(frame, k, 'learned')} "
         f"and {pct(get('learned', 'kkt_%'), True)} of them KKT points of the full problem. "
         f"Merging by log-sum-exp after removal gives {times(get('learned+lse', 'speedup'))}; "
         f"only {pct(get('learned+lse', 'kkt_%'), True)} of merged answers are KKT points of the "

@@ -11,7 +11,6 @@ import pandas as pd
 
 from tmpc import paper
 from tmpc.experiments.sweep import PIPELINE_METHODS
-from tmpc.outputs.figures import stem
 from tmpc.outputs.report.context import ReportContext, certified, ms, pct, table, times
 from tmpc.outputs.schemas import PAPER_FIGURE, ROBOT_LABELS, ROBOTS, SOLVERS, ordered
 
@@ -107,7 +106,8 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
              times(row.get("speedup_kkt_hot")), pct(row.get("tmpc_over_oracle")), uncertified]
         )  # fmt: skip
     return [
-        "The paper's accounting (solver time only; times in ms):",
+        "The paper's accounting (solver time only; mean times in ms; × is the paper-formula "
+        "speedup):",
         "",
         *table(
             ["solver", "paper alone", "paper with TMPC", "paper ×", "ours alone",
@@ -115,10 +115,12 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
             first,
             "l",
         ),
-        "End to end (times in ms; × is the speedup over `full`; `full_hot` is the backend's "
+        "End to end (mean times in ms; × is the ratio of mean times over `full`; `full_hot` is "
+        "the backend's "
         "persistent workspace where it has one — DAQP's `Model`, qpOASES' hot start — and "
         "blank otherwise, as is `kkt_hot`, the analytic path falling back to that workspace; "
-        "tmpc/oracle is how close the learned predictor comes to the true "
+        "oracle/tmpc, the oracle's mean time ÷ TransformerMPC's, is how close the learned "
+        "predictor comes to the true "
         "active set):",
         "",
         *table(
@@ -131,13 +133,24 @@ def robot_tables(block: pd.DataFrame) -> list[str]:
 
 
 def timing_section(ctx: ReportContext) -> list[str]:
-    """Section 1 of the report (per-solver discussion: :mod:`tmpc.outputs.report.per_solver`)."""
+    """Section 1 of the report (per-solver discussion: :mod:`tmpc.outputs.report.per_solver`).
+
+    The headline protocol gets one subsection per robot with its figure; the
+    other protocol the same tables under one subsection.
+    """
     lines = ["## 1. Computation time (the paper's Fig. 1, 4 and 5)", ""]
-    speedups = ctx.csv("speedups.csv")
+    speedups = ctx.frame("speedups.csv", ctx.headline)
     if speedups is None:
         return lines + ctx.missing("speedups.csv", "tmpc bench sweep")
-    sweep = ctx.csv("sweep.csv")
-    lines += accounting_paragraph(speedups, sweep)
+    lines += [
+        *ctx.figure_of(
+            "pipeline", "TransformerMPC's pipeline (the counterpart of the paper's Fig. 2)"
+        ),
+        f"Headline protocol: {ctx.label(ctx.headline, long=True)}; the other protocols "
+        "follow at the end of this section.",
+        "",
+        *accounting_paragraph(speedups, ctx.frame("sweep.csv", ctx.headline)),
+    ]
     ratio = machine_ratio(speedups)
     if np.isfinite(ratio):
         lines += [
@@ -148,13 +161,40 @@ def timing_section(ctx: ReportContext) -> list[str]:
         ]
     for robot in ordered(speedups["robot"], ROBOTS):
         block = speedups[speedups["robot"] == robot]
-        n = int(block["n"].max()) if "n" in block else 0
         lines += [
             f"### {ROBOT_LABELS.get(robot, robot)} — the paper's Fig. {PAPER_FIGURE.get(robot)}",
             "",
-            f"Mean over {n} test problems per solver.",
+            _count(block),
             "",
-            *ctx.figure(stem("times", robot), f"{robot}: time per solver, ours vs the paper's"),
+            *ctx.figure_of("times", f"{robot}: time per solver, ours vs the paper's", robot),
+            *robot_tables(block),
+        ]
+    for protocol in [p for p in ctx.protocols("speedups.csv") if p != ctx.headline]:
+        lines += _other_protocol(ctx, protocol)
+    return lines
+
+
+def _count(block: pd.DataFrame) -> str:
+    n = int(block["n"].max()) if "n" in block else 0
+    return f"Mean over {n} test problems per solver."
+
+
+def _other_protocol(ctx: ReportContext, protocol: str) -> list[str]:
+    speedups = ctx.frame("speedups.csv", protocol)
+    assert speedups is not None  # listed by ctx.protocols
+    formula, end = speedups.get("speedup_tmpc_paper"), speedups.get("speedup_tmpc")
+    lines = [f"### Timings, {ctx.label(protocol, long=True)}", ""]
+    if formula is not None and end is not None:
+        lines += [
+            f"Geometric-mean speedup over the {len(speedups)} cells: paper formula "
+            f"{times(_geomean(formula))}, end to end {times(_geomean(end))}.",
+            "",
+        ]
+    for robot in ordered(speedups["robot"], ROBOTS):
+        block = speedups[speedups["robot"] == robot]
+        lines += [
+            f"**{ROBOT_LABELS.get(robot, robot)}.** {_count(block)}",
+            "",
             *robot_tables(block),
         ]
     return lines

@@ -1,0 +1,106 @@
+r"""DAQP hot from its previous workspace, with the vectors of θ from precomputed maps.
+
+The step controller's last candidate (:mod:`tmpc.control.step`): one persistent
+``daqp.Model`` set up once for the robot's QP in DAQP's two-sided form
+(:func:`tmpc.qp.twosided.to_two_sided`), and per call
+
+.. math::
+
+    [f;\ b_\text{upper};\ b_\text{lower}] = c + K θ
+
+(one matrix–vector product: ``f = q(θ)``, each limit ``± h_r(θ) / scale_r`` of the
+row ``r`` that sets it, ``±1e30`` where a constraint has no such side), then
+``update`` and ``solve`` from the working set the previous solve left — the loop a
+practitioner writes around DAQP, without building a :class:`~tmpc.qp.program.QP`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tmpc.errors import ConfigError
+from tmpc.qp.parametric import ParametricQP
+from tmpc.qp.twosided import to_two_sided
+from tmpc.solvers.daqp_ import DaqpAdapter, daqp_arrays
+
+__all__ = ["HotDaqp"]
+
+FloatArray = NDArray[np.float64]
+#: DAQP's exit flags of an optimal answer.
+_OPTIMAL_FLAGS = (1, 2)
+
+
+class HotDaqp:
+    """DAQP on the full QP at θ from a persistent workspace (see the module docstring).
+
+    Parameters
+    ----------
+    qp:
+        The robot's parametric QP (no equality rows).
+    settings:
+        Overrides of :attr:`DaqpAdapter.default_settings` (checked by the adapter;
+        ``time_limit`` becomes DAQP's own).
+    """
+
+    def __init__(self, qp: ParametricQP, settings: dict[str, Any] | None = None) -> None:
+        import daqp
+
+        if qp.A is not None:
+            raise ConfigError(f"{qp.name}: the hot DAQP fallback takes QPs without equality rows")
+        self.qp = qp
+        self.settings, _ = DaqpAdapter.backend_settings(settings or {})
+        base = qp.instantiate(np.zeros(qp.n_params))
+        self.form = to_two_sided(base)
+        A, bupper, blower, self._sense = daqp_arrays(base, self.form)
+        self._A = np.ascontiguousarray(A)
+        self._P = np.ascontiguousarray(qp.P)
+        self._offset, self._matrix = self._maps(bupper, blower)
+        self._model: Any = daqp.Model()
+        self._ready = False
+
+    def _maps(self, bupper: FloatArray, blower: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``(c, K)`` with ``c + K θ = [f; bupper; blower]``, checked at one θ."""
+        qp, form = self.qp, self.form
+        n, k = qp.n, bupper.size
+        matrix = np.zeros((n + 2 * k, qp.n_params))
+        matrix[:n] = qp.q_theta
+        upper = form.side > 0  # the row that sets its constraint's upper limit, or the lower
+        target = np.where(upper, n + form.constraint, n + k + form.constraint)
+        sign = np.where(upper, 1.0, -1.0) / form.scale
+        matrix[target] = sign[:, None] * qp.h_theta
+        offset = np.concatenate([qp.q0, bupper, blower])
+        probe = np.random.default_rng(0).uniform(-1.0, 1.0, qp.n_params)
+        at_probe = qp.instantiate(probe)
+        _, up, low, _ = daqp_arrays(at_probe, to_two_sided(at_probe))
+        if not np.allclose(offset + matrix @ probe, np.concatenate([at_probe.q, up, low])):
+            raise ConfigError(
+                f"{qp.name}: DAQP's limits are not one affine map of θ (several rows set one "
+                "limit); solve with tmpc.solvers.solve(qp, 'daqp') instead"
+            )
+        return np.ascontiguousarray(offset), np.ascontiguousarray(matrix)
+
+    def solve(self, theta: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+        """``(x, y)`` (one ``y >= 0`` per row) of DAQP's optimal answer at θ, or ``None``.
+
+        A hot solve that does not end optimal is retried once from a fresh setup
+        (a workspace left by an infeasible instance must not decide the next one).
+        """
+        values = self._offset + self._matrix @ theta
+        n, k = self.qp.n, (values.size - self.qp.n) // 2
+        f, bupper, blower = values[:n], values[n : n + k], values[n + k :]
+        model = self._model
+        if self._ready:
+            model.update(f=f, bupper=bupper, blower=blower)
+            x, _, flag, info = model.solve()
+            if flag in _OPTIMAL_FLAGS:
+                return np.asarray(x, dtype=float), self.form.row_duals(np.asarray(info["lam"]))
+        self._ready = model.setup(self._P, f, self._A, bupper, blower, self._sense)[0] >= 0
+        model.settings = {**model.settings, **self.settings}
+        x, _, flag, info = model.solve() if self._ready else (None, 0, 0, {})
+        if flag not in _OPTIMAL_FLAGS:
+            self._ready = False
+            return None
+        return np.asarray(x, dtype=float), self.form.row_duals(np.asarray(info["lam"]))

@@ -1,0 +1,289 @@
+r"""The lean certified MPC step: ``u, status = controller.step(θ)``.
+
+:class:`StepController` answers one MPC step with the exact optimum of the
+robot's QP at θ, trying candidate working sets in order and **certifying each
+before it is used** (the range-space kernel, :mod:`tmpc.qp.range_space`):
+
+1. ``PREVIOUS`` — the previous step's accepted working set, shifted by one stage
+   (:func:`~tmpc.qp.range_space.shift_map`): in closed loop the active set rarely
+   changes from one step to the next (skipped after :meth:`~StepController.reset`
+   and with ``use_previous=False``);
+2. ``PREDICTED`` — the transformer's rows with probability ``>= threshold``;
+3. ``FALLBACK`` — DAQP, hot from its own previous workspace (a persistent
+   ``daqp.Model``, not re-seeded with the prediction), its answer made exact by
+   the same kernel on DAQP's active rows (or on the vertex candidates of
+   :func:`tmpc.qp.polish.vertex_candidates`, as :func:`tmpc.solvers.solve` does).
+
+Candidates 1 and 2, with up to two repair rounds each, run in **one compiled call**
+(``tmpc.qp._kernels.RangeSpace.step``), which also runs the deployed forward of
+Π^c (``tmpc.learn._forward``) when the previous set fails: no Python object is
+created on that path but the returned ``u`` (a copy) and the call's integer.
+Batch 1, one thread. Every returned answer holds at the ``exact`` certificate
+profile; an infeasible θ raises :class:`~tmpc.errors.InfeasibleProblemError`
+(from DAQP), and a step no candidate certifies raises
+:class:`~tmpc.errors.SolverFailedError`.
+
+>>> controller = StepController.load("models/closed_loop/upkie/transformer")  # doctest: +SKIP
+>>> u, status = controller.step(theta)        # u: first-stage inputs, status: a Candidate
+>>> result = controller.last_result()          # z, y, active set, certificate, rounds
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from tmpc.control.daqp_hot import HotDaqp
+from tmpc.control.types import WORKING_SET_THRESHOLD
+from tmpc.errors import ConfigError, SolverFailedError
+from tmpc.learn.predictor import Predictor
+from tmpc.qp.certificate import Certificate
+from tmpc.qp.parametric import ParametricQP
+from tmpc.qp.polish import vertex_candidates
+from tmpc.qp.range_space import (
+    MAX_REPAIR_ROUNDS,
+    Candidate,
+    RangeSpaceData,
+    RangeSpaceKernel,
+)
+from tmpc.solvers import solve as solve_qp
+
+__all__ = ["Candidate", "StepController", "StepResult"]
+
+FloatArray = NDArray[np.float64]
+_CANDIDATES = tuple(Candidate)
+#: The constructor's keywords :meth:`StepController.load` passes on.
+_LOAD_OPTIONS = frozenset({"use_previous", "threshold", "max_rounds", "nu", "daqp_settings"})
+
+
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """The full answer of one :meth:`StepController.step` (copies, safe to keep).
+
+    Attributes
+    ----------
+    u:
+        ``(nu,)`` first-stage inputs: the first ``nu`` entries of ``z`` (the robot's
+        ``first_input(z, θ)`` turns them into the absolute command).
+    z:
+        ``(n,)`` the exact optimum of the QP at θ.
+    y:
+        ``(m,)`` its inequality duals (zero outside ``active``).
+    active:
+        ``(m,)`` the working set it was solved on (the next step shifts it).
+    candidate:
+        Which candidate answered.
+    rounds:
+        Repair rounds the kernel used on it.
+    certificate:
+        Its KKT certificate at the ``exact`` profile (``certificate.exact`` holds).
+    """
+
+    u: FloatArray
+    z: FloatArray
+    y: FloatArray
+    active: NDArray[np.bool_]
+    candidate: Candidate
+    rounds: int
+    certificate: Certificate
+
+
+class StepController:
+    """Certified MPC steps from candidate working sets (see the module docstring).
+
+    Parameters
+    ----------
+    qp:
+        The robot's parametric QP (positive definite P, no equality rows).
+    predictor:
+        Active-row probabilities from θ (Π^c), or ``None`` for previous set + DAQP only.
+    forward:
+        The compiled deployed forward of the same Π^c (``tmpc.learn._forward.Forward``),
+        run inside the compiled step; without it ``predictor.predict`` runs in Python.
+    nu:
+        Inputs per stage (``u`` is ``z[:nu]``); ``robot.nu`` when a robot is given,
+        else all of ``z``.
+    robot:
+        The robot the QP belongs to (for ``nu``; kept as :attr:`robot`).
+    use_previous:
+        Try the previous step's shifted set first (``False``: the transformer-only variant).
+    threshold:
+        Probability from which a row is in the predicted working set.
+    max_rounds:
+        Repair rounds per candidate.
+    backend:
+        The kernel's backend: ``"auto"``, ``"compiled"`` or ``"numpy"``.
+    daqp_settings:
+        Overrides of DAQP's settings for the fallback (:class:`~tmpc.control.daqp_hot.HotDaqp`).
+    """
+
+    def __init__(
+        self,
+        qp: ParametricQP,
+        predictor: Predictor | None = None,
+        *,
+        forward: Any = None,
+        nu: int | None = None,
+        robot: Any = None,
+        use_previous: bool = True,
+        threshold: float = WORKING_SET_THRESHOLD,
+        max_rounds: int = MAX_REPAIR_ROUNDS,
+        backend: str = "auto",
+        daqp_settings: dict[str, Any] | None = None,
+    ) -> None:
+        if predictor is not None and (predictor.n_rows, predictor.n_params) != (qp.m, qp.n_params):
+            raise ConfigError(
+                f"predictor {predictor.name!r} maps θ of size {predictor.n_params} to "
+                f"{predictor.n_rows} rows, the QP {qp.name!r} has {qp.n_params} and {qp.m}: "
+                "it was trained for another robot or config"
+            )
+        if not np.isfinite(threshold):
+            raise ConfigError(f"threshold must be a finite probability, got {threshold!r}")
+        self.qp, self.robot, self.predictor = qp, robot, predictor
+        self.use_previous, self.threshold = bool(use_previous), float(threshold)
+        self.kernel = RangeSpaceKernel(RangeSpaceData.of(qp), max_rounds, backend)
+        self._python_predict: Callable[[ArrayLike], tuple[FloatArray, Any]] | None = None
+        #: True when Π^c runs inside the compiled step (no Python on the predicted path).
+        self.compiled_forward = False
+        if predictor is not None:
+            self._attach(predictor, forward)
+        nu = (robot.nu if robot is not None else qp.n) if nu is None else nu
+        if not 0 < nu <= qp.n:
+            raise ConfigError(f"nu must be in 1..{qp.n} (inputs per stage), got {nu}")
+        self.nu = int(nu)
+        self._u = self.kernel.z[: self.nu]
+        self._native_step = self.kernel.native.step
+        self.daqp_settings = dict(daqp_settings or {})
+        self._daqp = HotDaqp(qp, self.daqp_settings)
+        self._answered = False
+
+    def _attach(self, predictor: Predictor, forward: Any) -> None:
+        """Run Π^c inside the compiled step when possible, else ``predictor.predict``."""
+        if self.kernel.backend == "numpy":
+            self.kernel.set_forward(lambda theta: predictor.predict(theta)[0])
+        elif forward is not None and hasattr(forward, "entry"):  # an extension built before
+            self.kernel.set_forward(forward)  # `entry` existed runs Π^c from Python instead
+            self.compiled_forward = True
+        else:
+            self._python_predict = predictor.predict
+
+    @classmethod
+    def load(
+        cls, model_dir: Path | str, *, backend: str = "auto", **options: Any
+    ) -> StepController:
+        """A controller for the robot and Π^c of a ``tmpc train`` folder.
+
+        ``model_dir`` is a transformer model folder, or the folder holding its
+        ``transformer`` sub-folder (as :meth:`tmpc.control.loop.TransformerMPC.load`
+        takes). ``backend`` picks both the kernel's and the forward's backend;
+        ``options`` are the constructor's keywords (``use_previous``, ``threshold``, ...).
+        """
+        from tmpc.learn.checkpoint import load_arrays, read_model_json
+        from tmpc.learn.deploy import compiled_available, load_pipeline_parts
+
+        unknown = sorted(set(options) - _LOAD_OPTIONS)
+        if unknown:
+            raise ConfigError(
+                f"StepController.load: unknown option(s) {', '.join(unknown)}; use "
+                f"{', '.join(sorted(_LOAD_OPTIONS))}"
+            )
+        folder = Path(model_dir)
+        if (
+            not (folder / "model.json").exists()
+            and (folder / "transformer" / "model.json").exists()
+        ):
+            folder = folder / "transformer"
+        robot, predictor = load_pipeline_parts(folder, warm_start=False, backend=backend)
+        forward = None
+        if (
+            backend != "numpy"
+            and compiled_available()
+            and read_model_json(folder)["kind"] == "transformer"
+        ):
+            import tmpc.learn._forward as _forward
+
+            forward = _forward.Forward(load_arrays(folder / "deployed.npz"))
+        return cls(robot.qp, predictor, forward=forward, robot=robot, backend=backend, **options)
+
+    # -- the step --------------------------------------------------------------------------
+
+    def step(self, theta: ArrayLike) -> tuple[FloatArray, Candidate]:
+        """``(u, candidate)``: the first-stage inputs of the certified optimum at θ, and
+        which candidate gave it (the full answer: :meth:`last_result`)."""
+        try:
+            found = self._native_step(theta, self.use_previous, self.threshold)
+        except (ValueError, TypeError) as error:
+            self._answered = False
+            raise self.kernel._input_error(theta, None, error) from None
+        if found < 0:
+            found = self._slow_path(theta)
+        self._answered = True
+        return self._u.copy(), _CANDIDATES[found]
+
+    def step_result(self, theta: ArrayLike) -> StepResult:
+        """:meth:`step`, returning the full :class:`StepResult`."""
+        self.step(theta)
+        return self.last_result()
+
+    def last_result(self) -> StepResult:
+        """The full answer of the last successful :meth:`step` (copies)."""
+        if not self._answered:
+            raise ConfigError(
+                "no step has been answered yet (or the last one failed): call step first"
+            )
+        kernel = self.kernel
+        return StepResult(
+            u=self._u.copy(),
+            z=kernel.z.copy(),
+            y=kernel.y.copy(),
+            active=kernel.active.copy(),
+            candidate=kernel.candidate,
+            rounds=kernel.rounds,
+            certificate=kernel.certificate(),
+        )
+
+    def reset(self) -> None:
+        """Start a new episode: forget the previous working set."""
+        self.kernel.reset()
+        self._answered = False
+
+    def _slow_path(self, theta: ArrayLike) -> int:
+        """The Python predictor (when not compiled into the step), then DAQP: the candidate."""
+        if self._python_predict is not None:
+            probabilities, _ = self._python_predict(theta)
+            if self.kernel.solve_probabilities(theta, probabilities, self.threshold, 1) >= 0:
+                return int(Candidate.PREDICTED)
+        try:
+            return self._fallback(theta)
+        except Exception:
+            self.kernel.reset()  # no certified answer: the next step starts afresh
+            self._answered = False
+            raise
+
+    def _fallback(self, theta: ArrayLike) -> int:
+        """DAQP hot from its previous workspace, made exact on its active rows (then, like
+        :func:`tmpc.solvers.solve`, on the vertex candidates of its answer)."""
+        answer = self._daqp.solve(np.asarray(theta, dtype=float))
+        qp = None
+        if answer is None:  # not optimal: the adapter's cold solve says why, or answers
+            qp = self.qp.instantiate(theta)
+            solution = solve_qp(qp, "daqp", settings=self.daqp_settings)
+            assert solution.x is not None and solution.y is not None
+            answer = solution.x, solution.y
+        x, y = answer
+        if self.kernel.solve(theta, y > 0, Candidate.FALLBACK) >= 0:
+            return int(Candidate.FALLBACK)
+        qp = qp if qp is not None else self.qp.instantiate(theta)
+        for working in vertex_candidates(qp, x, y):
+            if self.kernel.solve(theta, working, Candidate.FALLBACK) >= 0:
+                return int(Candidate.FALLBACK)
+        raise SolverFailedError(
+            f"{self.qp.name}: DAQP answered, but no working set of its answer certifies at the "
+            "exact profile (dependent or degenerate active rows); solve this θ with "
+            "tmpc.solvers.solve(qp, 'daqp') to inspect it"
+        )
