@@ -162,70 +162,90 @@ def test_bad_inputs_are_rejected() -> None:
         PipelineConfig(max_repair_rounds=-1)
 
 
+def fixed_pipeline(robot: Any, thetas: NDArray, guesses: list, **config: Any) -> TransformerMPC:
+    """A pipeline whose predictor returns ``guesses[i]`` (probabilities) for ``thetas[i]``."""
+    table = {np.ascontiguousarray(t).tobytes(): g for t, g in zip(thetas, guesses, strict=True)}
+    predictor = FixedPredictor(table, robot.qp.n_params, robot.qp.m)
+    return TransformerMPC(robot.qp, predictor, config=PipelineConfig(**config))
+
+
 @pytest.mark.parametrize("robot_name", ROBOTS)
-def test_analytic_path_accepts_the_true_set_and_rejects_a_wrong_one(robot_name: str) -> None:
+def test_analytic_path_answers_any_set_without_warm_up(robot_name: str) -> None:
+    """Nothing is precomputed per set: the true set is answered at once; a wrong set is
+    answered only after a repair round, else the reduced path takes over."""
     robot, thetas, solutions = reference(robot_name)
     rng = np.random.default_rng(1)
-    config = PipelineConfig(analytic=True)
+    cases = [wrong_predictions(s.certificate.active, rng) for s in solutions]
     for case in ("exact", "missing", "extra", "empty"):
-        table = {
-            np.ascontiguousarray(theta).tobytes(): wrong_predictions(s.certificate.active, rng)[
-                case
-            ]
-            for theta, s in zip(thetas, solutions, strict=True)
-        }
-        predictor = FixedPredictor(table, robot.qp.n_params, robot.qp.m)
-        pipeline = TransformerMPC(robot.qp, predictor, config=config)
-        unseen = pipeline.solve(thetas[0])  # a set never seen is not tried analytically
-        assert unseen.path != "analytic"
-        assert_same_optimum(unseen, solutions[0], "daqp")
-        pipeline.warm_analytic([guess >= 0.5 for guess in table.values()])
-        for theta, expected in zip(thetas, solutions, strict=True):
-            result = pipeline.solve(theta)
-            assert_same_optimum(result, expected, "daqp")
-            # the analytic answer is accepted exactly when the guessed set is right
-            assert (result.path == "analytic") == (case == "exact")
+        for rounds in (0, 2):
+            guesses = [c[case] for c in cases]
+            pipeline = fixed_pipeline(robot, thetas, guesses, analytic=True,
+                                      max_repair_rounds=rounds)  # fmt: skip
+            for theta, expected, guess in zip(thetas, solutions, guesses, strict=True):
+                result = pipeline.solve(theta)
+                assert_same_optimum(result, expected, "daqp")
+                if case == "exact":  # the right set: analytic, no repair, never the QP built
+                    assert result.path == "analytic" and result.rounds == 0
+                    np.testing.assert_array_equal(result.kept, guess >= 0.5)
+                    assert result.timing.build == 0 and result.timing.verify == 0
+                elif result.path == "analytic":  # a wrong set needs a repair round
+                    assert 1 <= result.rounds <= rounds
+                    assert not np.array_equal(result.kept, guess >= 0.5)
+                else:
+                    assert result.timing.build > 0  # the QP built for the reduced path
+                if result.path == "analytic":
+                    assert result.certificate.exact and result.timing.solve > 0
+                    assert result.certificate.tolerances == PROFILES["default"]
 
 
-def test_analytic_cache_reuses_solution_maps() -> None:
+def test_warm_analytic_is_a_no_op_returning_the_count() -> None:
     robot, thetas, solutions = reference("atlas")
     active = np.array([s.certificate.active for s in solutions])
     pipeline = TransformerMPC(
         robot.qp, OraclePredictor(thetas, active), config=PipelineConfig(analytic=True)
     )
-    assert pipeline.warm_analytic(active) == len({a.tobytes() for a in active})
-    for theta in thetas:
-        assert pipeline.solve(theta).path == "analytic"
-    assert pipeline._analytic is not None
-    assert pipeline._analytic.misses == 0
+    before = [pipeline.solve(theta) for theta in thetas]
+    assert pipeline.warm_analytic([*active, active[0]]) == len(active) + 1
+    for theta, first in zip(thetas, before, strict=True):
+        again = pipeline.solve(theta)
+        assert first.path == again.path == "analytic"
+        np.testing.assert_array_equal(first.x, again.x)
+    with pytest.raises(ConfigError, match="analytic=True"):
+        TransformerMPC(robot.qp, OraclePredictor(thetas, active)).warm_analytic(active)
+    assert PipelineConfig(kkt_cache_size=0).kkt_cache_size == 0  # accepted, unused
+    with pytest.raises(ConfigError, match="kkt_cache_size"):
+        PipelineConfig(kkt_cache_size=-1)
 
 
 @pytest.mark.parametrize("robot_name", ROBOTS)
-def test_fused_analytic_call_equals_building_and_certifying(robot_name: str) -> None:
+def test_kernel_answer_equals_building_and_certifying(robot_name: str) -> None:
+    """Without repair rounds, the kernel answers a set exactly when the KKT point of the
+    built QP on that set certifies at ``exact``, with the same point and residuals."""
     from tmpc.qp.analytic import AnalyticSolver
-    from tmpc.qp.certificate import PROFILES, certify
 
-    pytest.importorskip("tmpc.qp._kernels")
     robot, thetas, solutions = reference(robot_name)
-    analytic = AnalyticSolver(robot.qp)
+    analytic = AnalyticSolver(robot.qp, max_rounds=0)
+    assert analytic.kernel is not None
     rng = np.random.default_rng(3)
     for theta, solution in zip(thetas, solutions, strict=True):
         for guess in wrong_predictions(solution.certificate.active, rng).values():
             active = guess >= 0.5
-            analytic.warm([active])
             qp = robot.qp.instantiate(theta)
-            expected = analytic.solve(theta, active, qp)
-            fused = analytic.certified(theta, active, PROFILES["default"])
-            if expected is None:  # a singular guess has no map and no fused answer
-                assert fused is None
+            expected = analytic.solve(theta, active, qp)  # a factorisation of the KKT matrix
+            found = analytic.certified(theta, active, PROFILES["default"])
+            reference_certificate = None
+            if expected is not None:
+                reference_certificate = certify(qp, expected[0], expected[1], "default")
+            if isinstance(found, int):
+                assert found < 0
+                assert reference_certificate is None or not reference_certificate.exact
                 continue
-            assert fused is not None
-            z, y, q, h, certificate = fused
-            np.testing.assert_allclose(z, expected[0], rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(y, expected[1], rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(q, qp.q, rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(h, qp.h, rtol=1e-12, atol=1e-12)
-            reference_certificate = certify(qp, z, y, "default")
+            assert reference_certificate is not None and reference_certificate.exact
+            z, y, working, rounds, certificate = found
+            assert rounds == 0 and np.array_equal(working, active)
+            scale = max(1.0, float(np.abs(expected[0]).max()))
+            np.testing.assert_allclose(z, expected[0], rtol=1e-9, atol=1e-9 * scale)
+            np.testing.assert_allclose(y, expected[1], rtol=1e-9, atol=1e-9 * scale)
             assert certificate.optimal == reference_certificate.optimal
             for name in ("primal_residual", "dual_residual", "duality_gap", "complementarity"):
                 assert getattr(certificate, name) == pytest.approx(
@@ -233,19 +253,68 @@ def test_fused_analytic_call_equals_building_and_certifying(robot_name: str) -> 
                 )
 
 
-def test_fused_analytic_call_rejects_non_finite_theta() -> None:
+def test_kernel_rejects_ill_shaped_and_non_finite_theta() -> None:
     from tmpc.qp.analytic import AnalyticSolver
-    from tmpc.qp.certificate import PROFILES
 
-    pytest.importorskip("tmpc.qp._kernels")
     robot, thetas, solutions = reference("upkie")
     analytic = AnalyticSolver(robot.qp)
     active = solutions[0].certificate.active
-    analytic.warm([active])
     theta = thetas[0].copy()
     theta[0] = np.nan
     with pytest.raises(InvalidParameterError, match="NaN or infinite"):
         analytic.certified(theta, active, PROFILES["default"])
+    with pytest.raises(InvalidParameterError, match="shape"):
+        analytic.certified(thetas[0][:-1], active, PROFILES["default"])
+    pipeline = TransformerMPC(
+        robot.qp,
+        KeepAllPredictor(robot.qp.n_params, robot.qp.m),
+        config=PipelineConfig(analytic=True),
+    )
+    with pytest.raises(InvalidParameterError, match="NaN"):
+        pipeline.solve(theta)
+
+
+@pytest.mark.parametrize("hot", [False, True])
+def test_a_failed_kernel_call_continues_as_before(monkeypatch, hot: bool) -> None:
+    """A negative kernel code: the QP is built and the reduced (or hot full) path answers."""
+    from tmpc.qp.analytic import AnalyticSolver
+    from tmpc.qp.range_space import Failure
+
+    robot, thetas, solutions = reference("crazyflie")
+    guesses = [s.certificate.active.astype(float) for s in solutions]
+    pipeline = fixed_pipeline(robot, thetas, guesses, analytic=True, hot_fallback=hot)
+    calls: list[int] = []
+
+    def failing(self: AnalyticSolver, *args: Any) -> int:
+        calls.append(1)
+        return int(Failure.UNCERTIFIED)
+
+    monkeypatch.setattr(AnalyticSolver, "certified", failing)
+    for theta, expected in zip(thetas, solutions, strict=True):
+        result = pipeline.solve(theta)
+        assert result.path == ("full" if hot else "reduced")
+        assert result.timing.build > 0 and result.timing.solve > 0
+        assert_same_optimum(result, expected, "daqp")
+    assert len(calls) == len(thetas)
+
+
+def test_analytic_path_of_a_qp_with_equality_rows() -> None:
+    """The sparse form (dynamics as equalities) has no kernel: a direct KKT solve answers."""
+    from tmpc.robots.sparse_form import sparse_form
+
+    robot = reference("upkie")[0]
+    sparse = sparse_form(robot).qp
+    thetas = robot.sample(3, seed=4)
+    solved = [solve(sparse.instantiate(theta), "daqp") for theta in thetas]
+    active = np.array([s.certificate.active for s in solved if s.certificate is not None])
+    pipeline = TransformerMPC(
+        sparse, OraclePredictor(thetas, active), config=PipelineConfig(analytic=True)
+    )
+    assert pipeline._analytic is not None and pipeline._analytic.kernel is None
+    for theta, expected in zip(thetas, solved, strict=True):
+        result = pipeline.solve(theta)
+        assert result.path == "analytic" and result.y_eq is not None
+        assert_same_optimum(result, expected, "daqp")
 
 
 @pytest.mark.parametrize("robot_name", ROBOTS)
@@ -254,21 +323,19 @@ def test_hot_fallback_is_exact_whatever_the_prediction(robot_name: str, solver: 
     robot, thetas, solutions = reference(robot_name)
     rng = np.random.default_rng(5)
     cases = [wrong_predictions(s.certificate.active, rng) for s in solutions]
-    config = PipelineConfig(solver=solver, analytic=True, hot_fallback=True)
     for case in ("exact", "missing", "extra", "empty"):
-        table = {
-            np.ascontiguousarray(theta).tobytes(): cases[i][case] for i, theta in enumerate(thetas)
-        }
-        pipeline = TransformerMPC(
-            robot.qp, FixedPredictor(table, robot.qp.n_params, robot.qp.m), config=config
-        )
-        pipeline.warm_analytic([guess >= 0.5 for guess in table.values()])
+        pipeline = fixed_pipeline(robot, thetas, [c[case] for c in cases], solver=solver,
+                                  analytic=True, hot_fallback=True)  # fmt: skip
         for theta, expected in zip(thetas, solutions, strict=True):
             result = pipeline.solve(theta)
             assert_same_optimum(result, expected, solver)
-            # a wrong guess never goes through the reduced QP: the full QP, hot, decides
-            assert result.path == ("analytic" if case == "exact" else "full")
-            assert result.timing.full > 0 or result.path == "analytic"
+            # a wrong guess never goes through the reduced QP: the kernel repairs it, or
+            # the full QP, hot, decides
+            assert result.path in ("analytic", "full")
+            if result.path == "analytic":
+                assert (result.rounds == 0) == (case == "exact")
+            else:
+                assert case != "exact" and result.timing.full > 0
 
 
 def test_hot_fallback_needs_a_persistent_workspace() -> None:

@@ -33,30 +33,26 @@ def _upkie_instance() -> tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize("hot", [False, True])
 @pytest.mark.parametrize("guess", ["right", "wrong"])
-@pytest.mark.parametrize("cached", [False, True])
-def test_a_declined_cached_analytic_attempt_stays_counted(
-    monkeypatch, hot: bool, guess: str, cached: bool
-) -> None:
-    """The fused (cached) analytic call takes 1 s of a scripted clock, nothing else any
-    time: its second is in ``Timing.solve`` whether it answered, declined (no map for the
-    set: the KKT solve on the built QP follows) or failed its certificate."""
+def test_a_declined_analytic_attempt_stays_counted(monkeypatch, hot: bool, guess: str) -> None:
+    """The analytic (kernel) call takes 1 s of a scripted clock, nothing else any time: its
+    second is in ``Timing.solve`` whether it answered, or failed (then the QP is built and
+    the reduced or hot full solve follows)."""
     robot, theta, active, empty = _upkie_instance()
     predicted = active if guess == "right" else empty
     predictor = OraclePredictor(theta[None], predicted[None])
-    config = PipelineConfig(analytic=True, hot_fallback=hot)
+    config = PipelineConfig(analytic=True, hot_fallback=hot, max_repair_rounds=0)
     pipeline = TransformerMPC(robot.qp, predictor, config=config)
-    if cached:
-        pipeline.warm_analytic([predicted])
     clock = FakeClock()
     monkeypatch.setattr(clock_module.time, "perf_counter", clock)
-    fused = AnalyticSolver.certified
+    kernel_call = AnalyticSolver.certified
 
-    def slow_fused(self: AnalyticSolver, *args: Any) -> Any:
+    def slow_kernel(self: AnalyticSolver, *args: Any) -> Any:
         clock.now += 1.0
-        return fused(self, *args)
+        return kernel_call(self, *args)
 
-    monkeypatch.setattr(AnalyticSolver, "certified", slow_fused)
+    monkeypatch.setattr(AnalyticSolver, "certified", slow_kernel)
     result = pipeline.solve(theta)
+    assert (result.path == "analytic") == (guess == "right")  # no repair round: wrong fails
     assert result.timing.solve == pytest.approx(1.0)
     assert result.timing.total == pytest.approx(1.0)
 

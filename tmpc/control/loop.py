@@ -42,13 +42,18 @@ certifies too (``PipelineConfig.polish``), so that every backend returns the
 same z*; answers that narrowly fail are polished on their loosely detected
 active set (:mod:`tmpc.control.polishing`).
 
-The analytic variant (paper Section III-D, ``_analytic_path``) replaces step 3
-by the KKT solve of the rows with :math:`p_i \ge 0.5` as equalities
-(:mod:`tmpc.qp.analytic`), accepted only when the certificate of step 4 holds
-(all rows feasible, multipliers non-negative); otherwise it continues with
-steps 3, 5 and 6. For an active set whose solution map is cached, answer,
-``q(θ)``, ``h(θ)`` and the certificate's residuals come from one compiled call
-(:meth:`tmpc.qp.analytic.AnalyticSolver.certified`), without building the QP.
+The analytic variant (paper Section III-D, ``_analytic_path``) replaces steps 2–5
+by the KKT solve of the rows with :math:`p_i \ge 0.5` as equalities, for *any*
+predicted set (:mod:`tmpc.qp.analytic`): the compiled range-space kernel
+(:mod:`tmpc.qp.range_space`) solves it, certifies the answer against every row
+of the QP at θ at the ``exact`` profile and, for a wrong guess, does up to
+``max_repair_rounds`` repair rounds (negative multipliers leave, violated rows
+join), all in one call that never builds the QP. An accepted answer is a vertex
+whose certificate holds at the loop's profile and at ``exact`` (step 7 keeps it
+as it is); when the kernel fails (a negative code) the QP at θ is built and the
+loop continues with steps 3, 5 and 6 (or the hot full solve). QPs the kernel
+does not take (equality rows, a semidefinite ``P``) get a direct KKT solve of
+the set on the built QP, certified like step 4.
 
 With ``hot_fallback`` (backends with ``adapter.persistent_workspace``: DAQP,
 qpOASES), steps 2–5 are replaced by the full QP in the backend's persistent
@@ -73,7 +78,6 @@ from tmpc.control.types import (
     PATHS,
     Answer,
     Attempt,
-    BoolArray,
     PipelineConfig,
     Prediction,
     Result,
@@ -154,7 +158,7 @@ class TransformerMPC:
         if config.analytic:
             from tmpc.qp.analytic import AnalyticSolver
 
-            self._analytic = AnalyticSolver(qp, cache_size=config.kkt_cache_size)
+            self._analytic = AnalyticSolver(qp, max_rounds=config.max_repair_rounds)
 
     @classmethod
     def load(cls, model_dir: Path | str, solver: str = "daqp", **config: Any) -> TransformerMPC:
@@ -186,8 +190,8 @@ class TransformerMPC:
         return self._hot
 
     def warm_analytic(self, active_sets: Any) -> int:
-        """Precompute the analytic path's solution maps for ``active_sets`` (see
-        :meth:`tmpc.qp.analytic.AnalyticSolver.warm`); returns how many were built."""
+        """A no-op kept for compatibility: the analytic path solves any set as it comes
+        (:meth:`tmpc.qp.analytic.AnalyticSolver.warm`); returns how many sets were given."""
         if self._analytic is None:
             raise ConfigError("warm_analytic needs a pipeline built with analytic=True")
         return self._analytic.warm(active_sets)
@@ -310,48 +314,46 @@ class TransformerMPC:
         Returns the accepted :class:`Attempt`; else the QP at θ (built on the
         way) for the other paths; ``None`` with ``analytic=False``.
         """
-        if self._analytic is None:
+        analytic = self._analytic
+        if analytic is None:
             return None
-        cached = self._try_cached_analytic(theta, prediction, timing)
-        if cached is not None:
-            return cached
-        qp = self._build(theta, timing)
+        if analytic.kernel is not None:  # any set, in one compiled call
+            accepted = self._try_kernel(theta, prediction, timing)
+            return accepted if accepted is not None else self._build(theta, timing)
+        qp = self._build(theta, timing)  # equality rows or a semidefinite P
         accepted = self._try_analytic(theta, qp, prediction, timing)
         return accepted if accepted is not None else qp
 
-    def _try_cached_analytic(
+    def _try_kernel(
         self, theta: ArrayLike, prediction: Prediction, timing: Timing
-    ) -> Attempt | QP | None:
-        """The analytic path for a cached set in one compiled call (build and check included).
+    ) -> Attempt | None:
+        """The range-space kernel on the likely rows (solve, certificate, repair rounds).
 
-        Returns the :class:`Attempt` when certified, the QP at θ when the set
-        was wrong (reused by the other paths), and ``None`` when the fused call
-        does not apply.
+        Returns the :class:`Attempt` when certified at the loop's profile and at
+        ``exact``, else ``None`` (the kernel's failure code, or a certificate that
+        fails the loop's profile): the QP is then built for the other paths.
         """
         assert self._analytic is not None
         start = time.perf_counter()
-        active = prediction.likely
-        theta = np.asarray(theta, dtype=float)  # the kernel rejects NaN/inf entries itself
-        if theta.shape != (self.qp.n_params,):
-            return None  # instantiate explains the shape error
-        fused = self._analytic.certified(theta, active, self.tolerances)
+        found = self._analytic.certified(theta, prediction.likely, self.tolerances)
+        # += : this attempt stays counted when the reduced or full solve follows it
         timing.solve += time.perf_counter() - start
-        if fused is None:
+        if isinstance(found, int):  # a Failure code: no certified answer on this guess
             return None
-        x, y, q, h, certificate = fused
+        x, y, working, rounds, certificate = found
         if not (certificate.optimal and certificate.exact):
-            return QP.trusted(self.qp.P, q, self.qp.G, h, None, None, self.qp.rows)
-        return _analytic_attempt(Answer(x, y, None, certificate, True), active, timing)
+            return None
+        answer = Answer(x, y, None, certificate, True)
+        return Attempt("analytic", working, rounds, reduced_solve_time=timing.solve, answer=answer)
 
     def _try_analytic(
         self, theta: ArrayLike, qp: QP, prediction: Prediction, timing: Timing
     ) -> Attempt | None:
-        """The analytic path on the built QP: the KKT solve, then :func:`certify`."""
+        """The analytic path on the built QP (no kernel): the KKT solve, then :func:`certify`."""
         assert self._analytic is not None
         start = time.perf_counter()
         active = prediction.likely
         candidate = self._analytic.solve(theta, active, qp)
-        # += : a cached attempt that declined (no map for the set) stays counted
         timing.solve += time.perf_counter() - start
         if candidate is None:
             return None
@@ -361,12 +363,8 @@ class TransformerMPC:
         timing.verify += time.perf_counter() - start
         if not (certificate.optimal and certificate.exact):  # the right set's KKT point is exact
             return None
-        return _analytic_attempt(Answer(x, y, y_eq, certificate, True), active, timing)
-
-
-def _analytic_attempt(answer: Answer, active: BoolArray, timing: Timing) -> Attempt:
-    """An accepted analytic answer: no solver iterations, its solve time is t_RMPC."""
-    return Attempt("analytic", active, reduced_solve_time=timing.solve, answer=answer)
+        answer = Answer(x, y, y_eq, certificate, True)
+        return Attempt("analytic", active, reduced_solve_time=timing.solve, answer=answer)
 
 
 def _result(attempt: Attempt, prediction: Prediction, timing: Timing) -> Result:

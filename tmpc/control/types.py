@@ -208,7 +208,9 @@ class PipelineConfig:
         every other, and a failure falls back to the cold full solve. Keeps
         solver state between calls: one pipeline per thread.
     kkt_cache_size:
-        Factorisations of distinct active sets kept by the analytic path.
+        Unused, kept so that existing configs load: the analytic path solves any
+        predicted set with the range-space kernel and caches nothing per set (it
+        used to be the number of cached solution maps). Must be >= 0.
     polish:
         Turn certified answers of interior-point / ADMM backends into the exact
         solution on their active set (a KKT solve, :mod:`tmpc.qp.polish`), kept only
@@ -255,11 +257,11 @@ class Timing:
         Instantiating the QP for θ and extracting the reduced QP.
     solve:
         The first reduced solve (adapter setup + backend), or the analytic solve.
-        For a set whose solution map is cached, the analytic path is one
-        compiled call that also builds ``q(θ), h(θ)`` and computes the
-        certificate's residuals: its whole cost is counted here (``build`` and
-        ``verify`` stay 0 when it is accepted). Every attempt adds to it: a cached
-        call that declined stays counted with the KKT solve or reduced solve after it.
+        The analytic path is one compiled call (the range-space kernel) that
+        also evaluates ``q(θ), h(θ)``, certifies and repairs: its whole cost is
+        counted here (``build`` and ``verify`` stay 0 when it is accepted). Every
+        attempt adds to it: a kernel call that failed stays counted with the
+        reduced solve after it.
     verify:
         Certifying the first reduced answer against the original QP.
     repair:
@@ -302,11 +304,12 @@ class Result:
     path:
         One of :data:`PATHS`: ``"reduced"`` (the predicted rows sufficed), ``"repaired"``
         (violated rows were added), ``"full"`` (the configured backend on the whole QP),
-        ``"analytic"`` (the KKT solve of the predicted set), ``"exact"`` (tmpc's own exact
-        path: the configured backend failed, or its answer had no exact vertex, so DAQP
-        solved the whole QP).
+        ``"analytic"`` (the KKT solve of the predicted set, after the kernel's repair
+        rounds if any), ``"exact"`` (tmpc's own exact path: the configured backend
+        failed, or its answer had no exact vertex, so DAQP solved the whole QP).
     kept:
-        ``(m,)`` rows of the last reduced QP (all rows for the full path).
+        ``(m,)`` rows of the last reduced QP (all rows for the full path; for the
+        analytic path, the working set its answer was solved on).
     predicted:
         ``(m,)`` rows the predictor kept.
     rounds:

@@ -5,8 +5,8 @@
 selects the block's instances — the first ``n_instances`` of the dataset's test
 split, with their certified optima — and builds the controllers every method
 runs: the trained TransformerMPC, the oracle (true active sets), the analytic
-path warmed with the training split's most frequent active sets, and, where the
-backend has a persistent workspace, its hot variants.
+path (the range-space kernel, for any predicted set: nothing is precomputed per
+set), and, where the backend has a persistent workspace, its hot variants.
 """
 
 from __future__ import annotations
@@ -24,14 +24,15 @@ from tmpc.errors import ConfigError, DataNotFoundError
 from tmpc.experiments.bench_settings import RobotBenchSettings
 from tmpc.solvers import SOLVERS
 
-__all__ = ["PROTOCOL", "BlockContext", "SweepSettings", "block_context", "frequent_sets"]
+__all__ = ["PROTOCOL", "BlockContext", "SweepSettings", "block_context"]
 
 #: Version of the timing protocol; stored blocks of another version are re-measured.
 #: 2: a pipeline row's breakdown is the median repeat's; ``full_hot`` starts from the
 #: previous instance's workspace on every repeat. 3: the ``kkt_hot`` method. 4: wall time
 #: around the user's call for every method (pipelines too); instances round-robin, repeats
 #: as separate passes over the stream; hot methods start from their previous call.
-PROTOCOL = 4
+#: 5: ``kkt``/``kkt_hot`` run the range-space kernel on any predicted set (no cached maps).
+PROTOCOL = 5
 
 #: Fields a stored block does not depend on (which blocks, where they go, what is printed).
 _NOT_IN_KEY = ("robots", "solvers", "protocols", "out", "quiet")
@@ -146,14 +147,11 @@ def block_context(
     analytic = TransformerMPC(
         qp, pipeline.predictor, config=PipelineConfig(**{**base.__dict__, "analytic": True})
     )
-    frequent = frequent_sets(dataset.active[dataset.split(config.split_seed).train])
-    analytic.warm_analytic(frequent)
     persistent = pipeline.adapter.persistent_workspace
     analytic_hot = None
     if persistent:
         hot_config = PipelineConfig(**{**base.__dict__, "analytic": True, "hot_fallback": True})
         analytic_hot = TransformerMPC(qp, pipeline.predictor, config=hot_config)
-        analytic_hot.warm_analytic(frequent)
     return BlockContext(
         pipeline.robot,
         dataset.theta[test],
@@ -167,10 +165,3 @@ def block_context(
         pipeline.adapter.sequence(pipeline.settings) if persistent else None,
         analytic_hot,
     )
-
-
-def frequent_sets(active: np.ndarray, count: int = 256) -> list[np.ndarray]:
-    """The ``count`` most frequent active sets of the training split (the analytic path's
-    solution maps are precomputed for them, as MLOPT does with its strategies)."""
-    sets, counts = np.unique(active, axis=0, return_counts=True)
-    return list(sets[np.argsort(-counts, kind="stable")[:count]])

@@ -8,7 +8,7 @@ around the call a user makes** (``time.perf_counter_ns``; for the pipelines that
 :func:`~tmpc.experiments.clock.round_robin`: untimed warm-up rounds on the last
 instances, then ``repeats`` separate passes over the whole stream, every method
 once per instance in a rotating order, so that no method sees one θ twice in a row
-(which would warm the analytic path's caches and hand a hot start its own
+(which would warm the backends' caches and hand a hot start its own
 optimum). Per (instance, method) the median pass is kept, with the timing
 breakdown of that pass for the pipelines:
 

@@ -7,7 +7,7 @@
 * :mod:`~tmpc.qp.certificate` — the KKT certificate and its tolerance profiles;
 * :mod:`~tmpc.qp.kkt` — the analytic solution on an active set (the paper's Lemma 2);
 * :mod:`~tmpc.qp.polish` — exact vertices from interior-point answers;
-* :mod:`~tmpc.qp.analytic` — the analytic path with cached solution maps;
+* :mod:`~tmpc.qp.analytic` — the analytic path on the range-space kernel (any working set);
 * :mod:`~tmpc.qp.range_space` — the exact optimum on any working set, certified and repaired
   (compiled; data in :mod:`~tmpc.qp.range_space_data`, NumPy reference in
   :mod:`~tmpc.qp.range_space_ref`);

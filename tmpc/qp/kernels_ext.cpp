@@ -151,48 +151,6 @@ py::tuple kkt_residuals(const Vector& P, const Vector& q, const Vector& G, const
                           eq_scale);
 }
 
-// The analytic path for a cached active set, in one call (no equality rows).
-// `matrix` (rows x d, row-major) and `offset` stack the affine maps
-// [z; y_active; q; h] = matrix theta + offset, with n = |z|, k = |rows| and
-// m = |h| (rows = 2n + k + m). Returns (z, y, q, h, kkt_residuals(P, q, G, h, z, y)),
-// y being zero outside `rows`: the same residuals as certifying the QP at theta.
-py::tuple affine_kkt(const Vector& matrix, const Vector& offset, const Vector& theta,
-                     const Index& rows, const Vector& P, const Vector& G, py::ssize_t n) {
-    const py::ssize_t d = theta.size();
-    const py::ssize_t k = rows.size();
-    const py::ssize_t total = offset.size();
-    const py::ssize_t m = total - 2 * n - k;
-    if (n <= 0 || m < 0) throw py::value_error("offset is too short for n and the active rows");
-    check_size("matrix", matrix.size(), total * d);
-    const double* th = theta.data();
-    check_finite("theta", th, d);
-    const double* M = matrix.data();
-    const double* c = offset.data();
-    Vector z(n), y(m), q(n), h(m);
-    double* zp = z.mutable_data();
-    double* yp = y.mutable_data();
-    double* qp = q.mutable_data();
-    double* hp = h.mutable_data();
-    for (py::ssize_t i = 0; i < n; ++i) zp[i] = c[i] + dot(M + i * d, th, d);
-    std::fill(yp, yp + m, 0.0);
-    const std::int64_t* r = rows.data();
-    for (py::ssize_t j = 0; j < k; ++j) {
-        if (r[j] < 0 || r[j] >= m) throw py::value_error("an active row index is out of range");
-        const py::ssize_t i = n + j;
-        yp[r[j]] = c[i] + dot(M + i * d, th, d);
-    }
-    for (py::ssize_t i = 0; i < n; ++i) {
-        const py::ssize_t row = n + k + i;
-        qp[i] = c[row] + dot(M + row * d, th, d);
-    }
-    for (py::ssize_t i = 0; i < m; ++i) {
-        const py::ssize_t row = 2 * n + k + i;
-        hp[i] = c[row] + dot(M + row * d, th, d);
-    }
-    py::tuple residuals = kkt_residuals(P, q, G, h, z, y, py::none(), py::none(), py::none());
-    return py::make_tuple(z, y, q, h, residuals);
-}
-
 // One-sided rows G z <= h merged into DAQP/qpOASES-style limits (see
 // tmpc/qp/twosided.py: to_two_sided_numpy for the reference and the rules).
 // Returns (n_bounds, upper, lower, primary_rows, constraint, side, scale), where
@@ -328,14 +286,12 @@ Vector row_duals(const Vector& signed_multipliers, const Index& constraint, cons
 void register_range_space(py::module_& module);
 
 PYBIND11_MODULE(_kernels, module) {
-    module.doc() = "tmpc's hot-path kernels: KKT residuals, analytic path, two-sided form, "
-                   "row selection, the range-space kernel.";
+    module.doc() = "tmpc's hot-path kernels: KKT residuals, two-sided form, row selection, "
+                   "the range-space kernel (the analytic path).";
     register_range_space(module);
     module.def("kkt_residuals", &kkt_residuals, py::arg("P"), py::arg("q"), py::arg("G"),
                py::arg("h"), py::arg("x"), py::arg("y"), py::arg("A") = py::none(),
                py::arg("b") = py::none(), py::arg("y_eq") = py::none());
-    module.def("affine_kkt", &affine_kkt, py::arg("matrix"), py::arg("offset"), py::arg("theta"),
-               py::arg("rows"), py::arg("P"), py::arg("G"), py::arg("n"));
     module.def("two_sided", &two_sided, py::arg("h"), py::arg("bound_column"),
                py::arg("bound_coefficient"), py::arg("pair"), py::arg("n"), py::arg("infinity"));
     module.def("select_rows", &select_rows, py::arg("index"), py::arg("stage"), py::arg("side"),
