@@ -134,6 +134,26 @@ def test_bad_input_raises_tmpc_errors() -> None:
         StepController(robot.qp, max_rounds=-1)
 
 
+def test_a_saturated_vertex_the_kernel_cannot_certify_is_answered_exactly() -> None:
+    # A fallen Upkie: every ground-acceleration row is active (|W| = n = 50) with multipliers
+    # ~1e3, so S_WW is too ill-conditioned for the range-space form; tmpc.solvers.solve's
+    # exact vertex (an LU factorisation of the KKT system) still gives the exact optimum.
+    robot = tmpc.robots.load("upkie")
+    theta = np.array([7.73971574, 9.62070664, 16.58533647, 9.46553222, -0.75143345])
+    reference = solve(robot.qp.instantiate(theta), "daqp")
+    controller = StepController(robot.qp, robot=robot)
+    u, candidate = controller.step(theta)
+    result = controller.last_result()
+    assert candidate is Candidate.FALLBACK and result.certificate.exact
+    np.testing.assert_allclose(result.z, reference.x, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(u, result.z[: robot.nu])
+    following = theta + np.array([0.3, 0.2, 0.2, 0.2, 0.0])  # the fall goes on
+    controller.step(following)
+    np.testing.assert_allclose(
+        controller.last_result().z, solve(robot.qp.instantiate(following), "daqp").x, atol=1e-9
+    )
+
+
 def test_returned_inputs_are_copies_of_the_first_stage() -> None:
     robot = tmpc.robots.load("crazyflie")
     controller = StepController(robot.qp, robot=robot)  # previous set, then DAQP

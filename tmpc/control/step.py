@@ -161,6 +161,8 @@ class StepController:
         self.daqp_settings = dict(daqp_settings or {})
         self._daqp = HotDaqp(qp, self.daqp_settings)
         self._answered = False
+        #: The last answer when no kernel candidate certified it (the general exact path).
+        self._exact_answer: StepResult | None = None
 
     def _attach(self, predictor: Predictor, forward: Any) -> None:
         """Run Π^c inside the compiled step when possible, else ``predictor.predict``."""
@@ -220,9 +222,13 @@ class StepController:
         except (ValueError, TypeError) as error:
             self._answered = False
             raise self.kernel._input_error(theta, None, error) from None
+        if self._exact_answer is not None:
+            self._exact_answer = None
         if found < 0:
             found = self._slow_path(theta)
         self._answered = True
+        if self._exact_answer is not None:
+            return self._exact_answer.u.copy(), _CANDIDATES[found]
         return self._u.copy(), _CANDIDATES[found]
 
     def step_result(self, theta: ArrayLike) -> StepResult:
@@ -236,6 +242,8 @@ class StepController:
             raise ConfigError(
                 "no step has been answered yet (or the last one failed): call step first"
             )
+        if self._exact_answer is not None:
+            return self._exact_answer
         kernel = self.kernel
         return StepResult(
             u=self._u.copy(),
@@ -282,8 +290,25 @@ class StepController:
         for working in vertex_candidates(qp, x, y):
             if self.kernel.solve(theta, working, Candidate.FALLBACK) >= 0:
                 return int(Candidate.FALLBACK)
-        raise SolverFailedError(
-            f"{self.qp.name}: DAQP answered, but no working set of its answer certifies at the "
-            "exact profile (dependent or degenerate active rows); solve this θ with "
-            "tmpc.solvers.solve(qp, 'daqp') to inspect it"
-        )
+        return self._general_exact(qp)
+
+    def _general_exact(self, qp: Any) -> int:
+        """The exact optimum by :func:`tmpc.solvers.solve` (the KKT point of its active set
+        by an LU factorisation, not the range-space form) when no candidate set certifies
+        in the kernel: e.g. a vertex with ``|W| = n`` rows and an ill-conditioned
+        ``S_WW``. The next step starts afresh (no previous set)."""
+        solution = solve_qp(qp, "daqp", settings=self.daqp_settings)
+        certificate = solution.certificate
+        if solution.x is None or solution.y is None or certificate is None or not certificate.exact:
+            raise SolverFailedError(
+                f"{self.qp.name}: DAQP answered, but no working set of its answer certifies at "
+                f"the exact profile ({solution.status}); solve this θ with "
+                "tmpc.solvers.solve(qp, 'daqp') to inspect it"
+            )
+        self.kernel.reset()
+        self._exact_answer = StepResult(
+            u=solution.x[: self.nu].copy(), z=solution.x.copy(), y=solution.y.copy(),
+            active=np.asarray(certificate.active, dtype=bool).copy(),
+            candidate=Candidate.FALLBACK, rounds=0, certificate=certificate,
+        )  # fmt: skip
+        return int(Candidate.FALLBACK)

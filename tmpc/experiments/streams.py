@@ -132,15 +132,20 @@ def switch_stream(robot: Robot, n: int, switch_period: float, seed: int = 0) -> 
     """``n`` steps of one closed loop whose reference changes every ``switch_period`` s.
 
     The reference of each segment is the reference part of one θ of the robot's
-    i.i.d. sampler (seeded by ``seed``); the initial state is
-    ``robot.initial_states(1, seed)``.
+    i.i.d. sampler (seeded by ``seed``); the loop starts at rest at the robot's
+    ``equilibrium`` (balancing, hovering; the origin for a robot without one), the
+    task of an operator who sends a new target now and then. (A random initial state of the box can be a fall the MPC
+    cannot stop — e.g. Upkie pitching at −2.9 rad/s — and the stream would then be
+    a diverging trajectory, not reference tracking.)
     """
     if not has_reference(robot):
         raise ConfigError(f"{robot.name} has no reference in θ: it has no switch stream")
     steps = max(1, round(switch_period / robot.sampling_period))
     segments = -(-n // steps)
     references = robot.sample(segments, seed)[:, robot.layout.groups["reference"]]
-    state = robot.initial_states(1, seed)[0]
+    rest = getattr(robot, "equilibrium", None)  # a robot without one: the origin
+    start = robot.initial_states(1, seed)[0]
+    state = np.zeros_like(start) if rest is None else np.asarray(rest, dtype=float).copy()
     thetas, decisions, labels = [], [], []
     for k in range(segments):
         length = min(steps, n - k * steps)
