@@ -134,9 +134,10 @@ def switch_stream(robot: Robot, n: int, switch_period: float, seed: int = 0) -> 
     The reference of each segment is the reference part of one θ of the robot's
     i.i.d. sampler (seeded by ``seed``); the loop starts at rest at the robot's
     ``equilibrium`` (balancing, hovering; the origin for a robot without one), the
-    task of an operator who sends a new target now and then. (A random initial state of the box can be a fall the MPC
-    cannot stop — e.g. Upkie pitching at −2.9 rad/s — and the stream would then be
-    a diverging trajectory, not reference tracking.)
+    task of an operator who sends a new target now and then. (A random initial
+    state of the box can be a fall the MPC cannot stop — e.g. Upkie pitching at
+    −2.9 rad/s — and the stream would then be a diverging trajectory, not
+    reference tracking.)
     """
     if not has_reference(robot):
         raise ConfigError(f"{robot.name} has no reference in θ: it has no switch stream")
