@@ -111,6 +111,27 @@ def test_train_reuses_up_to_date_models_and_retrains_corrupt_or_changed_ones(
     assert train("--retrain").count("reused") == 0
 
 
+def test_changed_tokens_retrain_the_transformers_only(workspace: Path) -> None:
+    import json
+
+    from tmpc.cli.train import up_to_date
+
+    assert _train(workspace, "--model", "transformer,lr") == 0
+    models = workspace / "models" / "upkie"
+    config = load_config(workspace / "tiny.yaml", 2, "upkie")
+    meta = json.loads((models / "lr" / "model.json").read_text())
+    spec, fingerprint = meta["spec"], meta["dataset_fingerprint"]
+    one_token = {**spec, "tokens": [["theta", list(range(spec["n_params"]))]]}
+    for name in ("transformer", "lr"):
+        assert up_to_date(models / name, name, fingerprint, config, 0, spec) is not None
+    assert (
+        up_to_date(models / "transformer", "transformer", fingerprint, config, 0, one_token) is None
+    )
+    assert up_to_date(models / "lr", "lr", fingerprint, config, 0, one_token) is not None
+    other_rows = {**spec, "row_side": [0] * len(spec["row_side"])}
+    assert up_to_date(models / "lr", "lr", fingerprint, config, 0, other_rows) is None
+
+
 def test_train_rejects_a_dataset_of_another_robot(workspace: Path, capsys) -> None:
     status = main(
         ["train", "--robot", "atlas", "--data", str(workspace / "data" / "upkie"),

@@ -3,6 +3,7 @@ instances round-robin (issue 14, item 1)."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -151,3 +152,18 @@ def test_hot_methods_start_from_the_previous_instance_of_the_stream() -> None:
     round_robin({"full_hot": method_calls(ctx)["full_hot"]}, 4, 3, warmup=1)
     keys = [float(q @ q) for q in (ctx.pipeline.qp.instantiate(t).q for t in ctx.thetas)]
     assert solved == [keys[3]] + keys * 3
+
+
+def test_a_stored_block_is_keyed_by_its_models_and_dataset(tmp_path: Path) -> None:
+    from tmpc.experiments.sweep_setup import SweepSettings, block_key
+
+    config = SweepSettings(data_dir=tmp_path / "datasets", model_dir=tmp_path / "models")
+    model = tmp_path / "models" / "closed_loop" / "upkie" / "transformer" / "model.json"
+    model.parent.mkdir(parents=True)
+    model.write_text('{"weights": 1}')
+    first = block_key("settings", config, "closed_loop", "upkie")
+    assert block_key("settings", config, "closed_loop", "upkie") == first
+    assert block_key("settings", config, "iid", "upkie") != first  # no models there
+    assert block_key("other settings", config, "closed_loop", "upkie") != first
+    model.write_text('{"weights": 2}')  # a retrained model re-measures its blocks
+    assert block_key("settings", config, "closed_loop", "upkie") != first

@@ -136,16 +136,36 @@ def _summary(meta: dict[str, Any]) -> str:
     )
 
 
+#: The models that read θ as tokens (their folders depend on the robot's tokens too).
+_TOKEN_MODELS = ("transformer", "warmstart")
+
+
+def _structure(spec: Any, name: str) -> Any:
+    """The part of a problem spec model ``name`` depends on (plain JSON values)."""
+    if not isinstance(spec, dict):
+        return spec
+    plain = json.loads(json.dumps(spec))
+    return plain if name in _TOKEN_MODELS else {k: v for k, v in plain.items() if k != "tokens"}
+
+
 def up_to_date(
-    folder: Path, name: str, fingerprint: str, config: ModelsConfig, seed: int
+    folder: Path,
+    name: str,
+    fingerprint: str,
+    config: ModelsConfig,
+    seed: int,
+    spec: dict[str, Any] | None = None,
 ) -> dict[str, Any] | None:
     """``model.json`` of ``folder`` when it holds model ``name`` trained as asked, else None.
 
     A folder is up to date when its files match their checksums and it records
     the same model, dataset fingerprint, seed, split seed and training config
-    (in ``run.json``). This is what lets an interrupted ``tmpc train --model
-    all`` resume without training the finished models again; a changed config
-    or dataset retrains. A corrupt folder is retrained, never trusted.
+    (in ``run.json``), and — given ``spec`` (:meth:`ProblemSpec.to_dict`) — the
+    same problem structure (rows; tokens too for the transformers, e.g. after a
+    robot's tokens changed).
+    This is what lets an interrupted ``tmpc train --model all`` resume without
+    training the finished models again; a changed config, dataset or problem
+    structure retrains. A corrupt folder is retrained, never trusted.
     """
     from tmpc.errors import TmpcError
     from tmpc.learn.checkpoint import read_model_json
@@ -165,6 +185,7 @@ def up_to_date(
         and meta.get("split_seed") == config.split_seed
         and isinstance(run, dict)
         and run.get("config") == wanted
+        and (spec is None or _structure(meta.get("spec"), name) == _structure(spec, name))
     )
     return meta if same else None
 
@@ -204,7 +225,12 @@ def train_robot(
     training = TrainingData.build(dataset, split_seed=config.split_seed)
     metas = []
     for name in models:
-        meta = None if retrain else up_to_date(out / name, name, dataset.fingerprint, config, seed)
+        spec = training.spec.to_dict()
+        meta = (
+            None
+            if retrain
+            else up_to_date(out / name, name, dataset.fingerprint, config, seed, spec)
+        )
         if meta is None:
             meta = train_model(
                 name, training, config, seed=seed, out=out / name, device=device, progress=progress

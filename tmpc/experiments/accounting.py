@@ -47,7 +47,7 @@ import pandas as pd
 from tmpc import paper
 from tmpc.errors import ConfigError
 from tmpc.experiments.accounting_block import FORMS, METHODS, block_forms, measure_block
-from tmpc.experiments.sweep_setup import SweepSettings
+from tmpc.experiments.sweep_setup import SweepSettings, block_key
 from tmpc.provenance import write_run_info
 
 __all__ = ["COLUMNS", "AccountingSettings", "accounting_table", "run", "run_accounting"]
@@ -130,7 +130,8 @@ def _stored_or_measured(
     path = parts / f"{protocol}__{robot}__{solver}.csv"
     stamp_path = path.with_suffix(".json")
     stamp = json.loads(stamp_path.read_text()) if stamp_path.exists() else {}
-    if path.exists() and stamp.get("key") == config.key():
+    key = block_key(config.key(), config, protocol, robot)
+    if path.exists() and stamp.get("key") == key:
         return pd.read_csv(path, keep_default_na=False, na_values=[""]), stamp["unavailable"]
     start = time.perf_counter()
     forms = block_forms(config, robot, solver, protocol, sparse)
@@ -145,7 +146,7 @@ def _stored_or_measured(
     frame.to_csv(path.with_suffix(".tmp"), index=False)
     path.with_suffix(".tmp").replace(path)
     seconds = time.perf_counter() - start
-    stamp = {"key": config.key(), "seconds": seconds, "unavailable": forms.unavailable}
+    stamp = {"key": key, "seconds": seconds, "unavailable": forms.unavailable}
     stamp_path.write_text(json.dumps(stamp))
     if not config.quiet:
         print(f"{protocol}/{robot}/{solver}: measured in {seconds:.1f} s")

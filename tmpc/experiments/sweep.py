@@ -10,7 +10,8 @@ Rows of ``results/sweep.csv`` are keyed by (robot, instance, solver, method)
 and carry every timing component, rows kept, path, certificate residuals,
 ``|z − z*|`` and the objective gap. A failure is a row with its reason, never
 dropped. Each (robot, solver) block is stored under ``<out>/sweep_parts`` as
-soon as it is done, with the settings' key beside it, so an interrupted sweep
+soon as it is done, with its key beside it (the settings, the models and the
+dataset: :func:`~tmpc.experiments.sweep_setup.block_key`), so an interrupted sweep
 resumes where it stopped and a changed setting re-measures. The speedups
 (``speedups.csv``, :mod:`tmpc.experiments.speedups`) are computed from the
 whole ``sweep.csv``.
@@ -23,7 +24,7 @@ import time
 
 import pandas as pd
 
-from tmpc.experiments.sweep_setup import SweepSettings
+from tmpc.experiments.sweep_setup import SweepSettings, block_key
 from tmpc.experiments.sweep_timing import METHODS, PIPELINE_METHODS, PLAIN_METHODS, run_block
 from tmpc.provenance import write_run_info
 
@@ -44,12 +45,13 @@ def run_sweep(config: SweepSettings) -> pd.DataFrame:
     out = config.out
     parts = out / "sweep_parts"
     parts.mkdir(parents=True, exist_ok=True)
-    key = config.key()
+    settings_key = config.key()
     frames = []
     blocks = [(p, r, s) for p in config.protocols for r in config.robots for s in config.solvers]
     for protocol, robot, solver in blocks:
         path = parts / f"{protocol}__{robot}__{solver}.csv"
         stamp = path.with_suffix(".json")
+        key = block_key(settings_key, config, protocol, robot)
         if path.exists() and stamp.exists() and json.loads(stamp.read_text()).get("key") == key:
             frames.append(pd.read_csv(path))
             continue

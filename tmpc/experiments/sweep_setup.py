@@ -24,7 +24,7 @@ from tmpc.errors import ConfigError, DataNotFoundError
 from tmpc.experiments.bench_settings import RobotBenchSettings
 from tmpc.solvers import SOLVERS
 
-__all__ = ["PROTOCOL", "BlockContext", "SweepSettings", "block_context"]
+__all__ = ["PROTOCOL", "BlockContext", "SweepSettings", "block_context", "block_key"]
 
 #: Version of the timing protocol; stored blocks of another version are re-measured.
 #: 2: a pipeline row's breakdown is the median repeat's; ``full_hot`` starts from the
@@ -99,6 +99,19 @@ class SweepSettings(RobotBenchSettings):
         relevant = {k: v for k, v in to_dict(self).items() if k not in _NOT_IN_KEY}
         relevant["protocol"] = PROTOCOL
         return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def block_key(settings_key: str, config: SweepSettings, protocol: str, robot: str) -> str:
+    """The key a stored block of (protocol, robot) is valid for: the settings' key and the
+    bytes of the files it measures (the models' ``model.json``, the dataset's
+    ``dataset.json`` and chunk checksums), so a retrained model re-measures its blocks."""
+    digest = hashlib.sha256(settings_key.encode())
+    models = config.model_dir / protocol / robot
+    data = config.data_dir / protocol / robot
+    for path in (models / "transformer" / "model.json", models / "warmstart" / "model.json",
+                 data / "dataset.json"):  # fmt: skip
+        digest.update(path.read_bytes() if path.exists() else b"-")
+    return digest.hexdigest()[:16]
 
 
 @dataclass
