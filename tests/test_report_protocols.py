@@ -14,6 +14,7 @@ import pytest
 from report_fixtures import (
     EMPTY,
     IID_DROP,
+    STEP_METHODS,
     absolute_paths,
     section,
     table_row,
@@ -217,3 +218,14 @@ def test_legacy_results_count_as_iid(tmp_path: Path) -> None:
     assert "ours: i.i.d. (generalisation)" in header and "closed loop" not in header
     assert "On the i.i.d. protocol" in text
     assert np.isfinite(paper.ACCURACY["transformer"]["upkie"])
+
+
+def test_the_summary_leads_with_the_certified_step(folders: Path, report: str) -> None:
+    (_, ours_median, ours_p99), (_, lean_median, lean_p99) = STEP_METHODS[:2]
+    summary = report[report.index("## Summary") : report.index("## 1.")]
+    cell = f"{times(lean_median / ours_median)} / {times(lean_p99 / ours_p99)}"
+    for robot in ("upkie", "crazyflie", "atlas"):
+        row = next(line for line in summary.splitlines() if line.startswith(
+            f"| certified step over lean hot DAQP (median / p99), {robot} |"))  # fmt: skip
+        assert row.count(cell) == 2  # closed loop and i.i.d.
+    assert "as fast at the median as a lean hot-started DAQP loop" in summary

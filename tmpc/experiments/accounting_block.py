@@ -51,7 +51,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from tmpc.errors import ConfigError, DataNotFoundError, TmpcError
+from tmpc.errors import TmpcError
 from tmpc.experiments.clock import Timed, round_robin, single_thread
 from tmpc.learn.predictor import OraclePredictor, Predictor
 from tmpc.qp.parametric import ParametricQP
@@ -161,17 +161,11 @@ def block_forms(
     :class:`~tmpc.errors.TmpcError` it raises makes the form unavailable, with its message.
     """
     from tmpc.control.loop import TransformerMPC
-    from tmpc.datasets.store import load_dataset
+    from tmpc.experiments.sweep_setup import load_test_split
 
-    dataset = load_dataset(config.data_dir / protocol / robot)
-    if dataset.protocol != protocol:
-        raise ConfigError(
-            f"{dataset.path} holds {dataset.protocol} data, but the accounting reads it as "
-            f"{protocol}: regenerate <data_dir>/{protocol}/{robot} with that protocol's sampler"
-        )
-    test = dataset.split(config.split_seed).test[: config.n_instances]
-    if test.size == 0:
-        raise DataNotFoundError(f"no test instance in {dataset.path}: generate more instances")
+    dataset, test = load_test_split(
+        config.data_dir, protocol, robot, config.split_seed, config.n_instances
+    )
     thetas, active, z = dataset.theta[test], dataset.active[test], dataset.z[test]
     pipeline = TransformerMPC.load(config.model_dir / protocol / robot, solver=solver)
     oracle = OraclePredictor(thetas, active, z)

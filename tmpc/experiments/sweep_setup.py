@@ -24,7 +24,14 @@ from tmpc.errors import ConfigError, DataNotFoundError
 from tmpc.experiments.bench_settings import RobotBenchSettings
 from tmpc.solvers import SOLVERS
 
-__all__ = ["PROTOCOL", "BlockContext", "SweepSettings", "block_context", "block_key"]
+__all__ = [
+    "PROTOCOL",
+    "BlockContext",
+    "SweepSettings",
+    "block_context",
+    "block_key",
+    "load_test_split",
+]
 
 #: Version of the timing protocol; stored blocks of another version are re-measured.
 #: 2: a pipeline row's breakdown is the median repeat's; ``full_hot`` starts from the
@@ -101,6 +108,31 @@ class SweepSettings(RobotBenchSettings):
         return hashlib.sha256(json.dumps(relevant, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def load_test_split(
+    data_dir: Path, protocol: str, robot: str, split_seed: int, count: int
+) -> tuple[Any, np.ndarray]:
+    """The dataset ``<data_dir>/<protocol>/<robot>`` and its first ``count`` test instances.
+
+    The test split is by episode, in index order: on closed-loop data whole test
+    episodes, step by step. Raises :class:`~tmpc.errors.ConfigError` when the folder
+    holds another protocol's data and :class:`~tmpc.errors.DataNotFoundError` when
+    the test split is empty.
+    """
+    from tmpc.datasets.spec import PROTOCOLS
+    from tmpc.datasets.store import load_dataset
+
+    dataset = load_dataset(data_dir / protocol / robot)
+    if dataset.protocol != protocol:
+        raise ConfigError(
+            f"{dataset.path} holds {dataset.protocol} data, not {protocol}; regenerate it with "
+            f"`tmpc data --robot {robot} --sampler {PROTOCOLS[protocol]}`"
+        )
+    test = dataset.split(split_seed).test[:count]
+    if test.size == 0:
+        raise DataNotFoundError(f"the test split of {dataset.path} is empty: generate more data")
+    return dataset, test
+
+
 def block_key(settings_key: str, config: SweepSettings, protocol: str, robot: str) -> str:
     """The key a stored block of (protocol, robot) is valid for: the settings' key and the
     bytes of the files it measures (the models' ``model.json``, the dataset's
@@ -136,19 +168,11 @@ def block_context(
 ) -> BlockContext:
     """The test instances of one robot and the controllers every method runs on them."""
     from tmpc.control.loop import PipelineConfig, TransformerMPC
-    from tmpc.datasets.spec import PROTOCOLS
-    from tmpc.datasets.store import load_dataset
     from tmpc.learn.predictor import OraclePredictor
 
-    dataset = load_dataset(config.data_dir / protocol / robot_name)
-    if dataset.protocol != protocol:
-        raise ConfigError(
-            f"{dataset.path} holds {dataset.protocol} data, not {protocol}; regenerate it with "
-            f"`tmpc data --robot {robot_name} --sampler {PROTOCOLS[protocol]}`"
-        )
-    test = dataset.split(config.split_seed).test[: config.n_instances]
-    if test.size == 0:
-        raise DataNotFoundError(f"the test split of {dataset.path} is empty")
+    dataset, test = load_test_split(
+        config.data_dir, protocol, robot_name, config.split_seed, config.n_instances
+    )
     model_path = config.model_dir / protocol / robot_name
     pipeline = TransformerMPC.load(
         model_path, solver=solver, max_repair_rounds=config.max_repair_rounds

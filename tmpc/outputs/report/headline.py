@@ -35,6 +35,12 @@ TERMS: tuple[tuple[str, str], ...] = (
      "solve, verification against every constraint, and repair or fallback."),
     ("cold / hot", "a solve from scratch, or one that reuses the solver's persistent "
      "workspace from the previous problem (DAQP's model, qpOASES's hot start; `full_hot`)."),
+    ("certified step over lean hot DAQP", "the step benchmark (`tmpc bench step`): the wall "
+     "time of one MPC step of a lean hot-started DAQP loop — a persistent `daqp.Model`, θ → "
+     "(f, bounds) as precomputed affine maps, update + solve from the previous step's "
+     "workspace — divided by that of `tmpc.StepController.step` (the previous step's shifted "
+     "active set, then the transformer's, each certified, then hot DAQP); the median and "
+     "the 99th percentile over the stream's steps."),
     ("analytic (`kkt`, `kkt_hot`)", "the reduced QP solved in closed form from the predicted "
      "active set (the paper's Lemma 2); `kkt_hot` falls back to the hot full solve when the "
      "guess is rejected."),
@@ -146,6 +152,53 @@ def _speed_sentence(ctx: ReportContext) -> str:
         f"pairs and as fast as the paper says in {reached}; counting everything a controller "
         f"pays at each step, it is faster in {end} of {cells}."
     )
+
+
+def _step_medians(ctx: ReportContext, protocol: str) -> dict[str, tuple[float, float]]:
+    """Robot → (median, p99) speedup of ``tmpc_step`` over ``daqp_lean_hot`` on ``protocol``."""
+    from tmpc.outputs.report.step_section import step_speedups
+
+    frame = ctx.csv("step.csv")
+    if frame is None or "protocol" not in frame.columns:
+        return {}
+    block = frame[frame["protocol"] == protocol]
+    pairs = {r: step_speedups(block[block["robot"] == r]) for r in ordered(block["robot"], ROBOTS)}
+    return {robot: pair for robot, pair in pairs.items() if pair is not None}
+
+
+def _step_sentence(ctx: ReportContext) -> str:
+    closed = _step_medians(ctx, ctx.headline)
+    if not closed:
+        return ""
+    medians = {robot: pair[0] for robot, pair in closed.items()}
+    iid = {robot: pair[0] for robot, pair in _step_medians(ctx, "iid").items()}
+
+    def speeds(values: dict[str, float]) -> str:
+        return " / ".join(times(values[r]) for r in ordered(values, ROBOTS))
+
+    text = (
+        f"Beyond the paper, tmpc's certified step (`tmpc.StepController`: the previous step's "
+        f"shifted active set, then the transformer's, each certified, then hot DAQP) is "
+        f"{speeds(medians)} as fast at the median as a lean hot-started DAQP loop along "
+        f"closed-loop trajectories ({_robots(medians)})"
+    )
+    if iid:
+        text += f", and {speeds(iid)} on the i.i.d. test split"
+    return text + " (above 1×: faster), every answer exact."
+
+
+def _step_rows(ctx: ReportContext, protocols: list[str]) -> list[list[str]]:
+    per_protocol = [_step_medians(ctx, p) for p in protocols]
+    rows = []
+    for robot in ROBOTS:
+        cells = [
+            f"{times(pairs[robot][0])} / {times(pairs[robot][1])}" if robot in pairs else "–"
+            for pairs in per_protocol
+        ]
+        if any(c != "–" for c in cells):
+            rows.append([f"certified step over lean hot DAQP (median / p99), {robot}",
+                         "(not compared)", *cells, "§1"])  # fmt: skip
+    return rows
 
 
 def headline_sentences(ctx: ReportContext) -> list[str]:
@@ -266,15 +319,18 @@ def summary_lines(ctx: ReportContext) -> list[str]:
     protocols = ctx.protocols() or [ctx.headline]
     rows = [
         *_time_rows(ctx, protocols),
+        *_step_rows(ctx, protocols),
         *_learning_rows(ctx, protocols),
         *_loss_rows(ctx, protocols),
     ]
     if not rows:
         return ["*No results yet: run `./reproduce.sh`.*", ""]
     headers = ["claim", "paper", *(f"ours: {ctx.label(p)}" for p in protocols), "details"]
+    step = _step_sentence(ctx)
     return [
         *headline_sentences(ctx),
         *terms_lines(),
+        *([step, ""] if step else []),
         *table(headers, rows, "l" * (len(headers) - 1)),
     ]
 

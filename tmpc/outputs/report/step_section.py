@@ -66,8 +66,11 @@ def _cell(column: str, value: object) -> str:
     return str(value)
 
 
-def _speedups(block: pd.DataFrame) -> tuple[float, float] | None:
-    """``daqp_lean_hot`` ÷ ``tmpc_step`` of one robot and protocol: (median, p99)."""
+def step_speedups(block: pd.DataFrame) -> tuple[float, float] | None:
+    """``daqp_lean_hot`` ÷ ``tmpc_step`` of one robot and protocol: (median, p99), over all
+    the stream's steps (segment ``all``); ``None`` when either method is missing."""
+    if "segment" in block.columns:
+        block = block[block["segment"] == "all"]
     ours, reference = (block[block["method"] == m] for m in STEP_PAIR)
     if ours.empty or reference.empty:
         return None
@@ -83,7 +86,7 @@ def _comparison(ctx: ReportContext, frame: pd.DataFrame, protocols: list[str]) -
     for protocol in protocols:
         block = frame[frame["protocol"] == protocol]
         for robot in ordered(block["robot"], ROBOTS):
-            pair = _speedups(block[block["robot"] == robot])
+            pair = step_speedups(block[block["robot"] == robot])
             if pair is not None:
                 cells.append(f"{robot} {ctx.name(protocol)} {times(pair[0])} / {times(pair[1])}")
                 faster += pair[0] > 1
