@@ -229,3 +229,14 @@ def test_the_summary_leads_with_the_certified_step(folders: Path, report: str) -
             f"| certified step over lean hot DAQP (median / p99), {robot} |"))  # fmt: skip
         assert row.count(cell) == 2  # closed loop and i.i.d.
     assert "as fast at the median as a lean hot-started DAQP loop" in summary
+
+
+def test_the_episode_length_effect_on_the_empty_share_is_stated() -> None:
+    from tmpc.outputs.report.claims import _episode_lines
+
+    card = {"episodes": {"episode_steps": 50, "empty_share_if_steps": {"10": 0.4, "50": 0.865}}}
+    ctx = types.SimpleNamespace(cards_of=lambda protocol: {"crazyflie": card})
+    (line, _) = _episode_lines(ctx, "closed_loop")  # type: ignore[arg-type]
+    assert line.startswith("The episodes are 50 steps long")
+    assert "crazyflie: 40.0 % at 10, 86.5 % at 50" in line
+    assert _episode_lines(types.SimpleNamespace(cards_of=lambda p: {"upkie": {}}), "iid") == []  # type: ignore[arg-type]

@@ -140,6 +140,29 @@ def _shares(block: pd.DataFrame) -> str:
     return ", ".join(p for p in parts if p)
 
 
+def _episode_lines(ctx: ReportContext, protocol: str) -> list[str]:
+    """How the episode length sets the empty-set share (the closed-loop dataset cards)."""
+    cards = ctx.cards_of(protocol)
+    parts = []
+    for robot in ordered(cards, ROBOTS):
+        episodes = cards[robot].get("episodes") or {}
+        shares = episodes.get("empty_share_if_steps", {})
+        if shares:
+            text = ", ".join(f"{pct(v)} at {n}" for n, v in shares.items())
+            parts.append(f"{robot}: {text}")
+    if not parts:
+        return []
+    steps = next(iter(cards.values())).get("episodes", {}).get("episode_steps")
+    return [
+        f"The episodes are {steps} steps long; the later steps are nearer the target, where no "
+        "constraint is active, so the share of empty active sets grows with the episode length "
+        "(the share had the episodes been L steps long, from the dataset cards; 'x at L'): "
+        + "; ".join(parts)
+        + ".",
+        "",
+    ]
+
+
 def accuracy_section(ctx: ReportContext) -> list[str]:
     """Section 3: the six models and the naive baselines per protocol, beside the paper's
     Fig. 6, and what "accuracy" means."""
@@ -172,6 +195,7 @@ def accuracy_section(ctx: ReportContext) -> list[str]:
             block = test[test["robot"] == robot]
             lines += [f"**{ROBOT_LABELS.get(robot, robot)}** ({_shares(block)})", ""]
             lines += _accuracy_table(block, robot)
+        lines += _episode_lines(ctx, protocol)
         lines += _accuracy_reasons(test) if protocol == ctx.headline else []
     return lines
 
