@@ -240,3 +240,11 @@ def test_the_episode_length_effect_on_the_empty_share_is_stated() -> None:
     assert line.startswith("The episodes are 50 steps long")
     assert "crazyflie: 40.0 % at 10, 86.5 % at 50" in line
     assert _episode_lines(types.SimpleNamespace(cards_of=lambda p: {"upkie": {}}), "iid") == []  # type: ignore[arg-type]
+
+
+def test_episode_lengths_are_listed_in_numeric_order() -> None:
+    from tmpc.outputs.report.claims import _episode_lines
+
+    card = {"episodes": {"episode_steps": 50, "empty_share_if_steps": {"10": 0.4, "5": 0.2}}}
+    (line, _) = _episode_lines(types.SimpleNamespace(cards_of=lambda p: {"upkie": card}), "x")  # type: ignore[arg-type]
+    assert "upkie: 20.0 % at 5, 40.0 % at 10" in line

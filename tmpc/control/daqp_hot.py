@@ -26,11 +26,36 @@ from tmpc.qp.parametric import ParametricQP
 from tmpc.qp.twosided import to_two_sided
 from tmpc.solvers.daqp_ import DaqpAdapter, daqp_arrays
 
-__all__ = ["HotDaqp"]
+__all__ = ["HotDaqp", "daqp_vector_map"]
 
 FloatArray = NDArray[np.float64]
 #: DAQP's exit flags of an optimal answer.
 _OPTIMAL_FLAGS = (1, 2)
+
+
+def daqp_vector_map(parametric: ParametricQP) -> tuple[FloatArray, FloatArray]:
+    """``(c, K)`` with ``c + K θ = [f; bupper; blower]``, DAQP's vectors of the QP at θ.
+
+    Built from the adapter's own conversion (:func:`~tmpc.solvers.daqp_.daqp_arrays` of
+    the two-sided form) at θ = 0 and at the unit vectors — the map is affine, the
+    two-sided structure depending on ``G`` alone — and checked at a random θ.
+    """
+    d = parametric.n_params
+
+    def stacked(theta: FloatArray) -> FloatArray:
+        qp = parametric.instantiate(theta)
+        _, bupper, blower, _ = daqp_arrays(qp, to_two_sided(qp))
+        return np.concatenate([qp.q, bupper, blower])
+
+    offset = stacked(np.zeros(d))
+    matrix = np.column_stack([stacked(e) - offset for e in np.eye(d)]) if d else np.zeros((0, 0))
+    probe = np.random.default_rng(0).uniform(-1.0, 1.0, d)
+    if not np.allclose(offset + matrix @ probe, stacked(probe), rtol=1e-9, atol=1e-9):
+        raise ConfigError(
+            f"{parametric.name}: DAQP's limits are not one affine map of θ (several rows set "
+            "one limit); solve with tmpc.solvers.solve(qp, 'daqp') instead"
+        )
+    return np.ascontiguousarray(offset), np.ascontiguousarray(matrix)
 
 
 class HotDaqp:
@@ -54,33 +79,12 @@ class HotDaqp:
         self.settings, _ = DaqpAdapter.backend_settings(settings or {})
         base = qp.instantiate(np.zeros(qp.n_params))
         self.form = to_two_sided(base)
-        A, bupper, blower, self._sense = daqp_arrays(base, self.form)
+        A, _, _, self._sense = daqp_arrays(base, self.form)
         self._A = np.ascontiguousarray(A)
         self._P = np.ascontiguousarray(qp.P)
-        self._offset, self._matrix = self._maps(bupper, blower)
+        self._offset, self._matrix = daqp_vector_map(qp)
         self._model: Any = daqp.Model()
         self._ready = False
-
-    def _maps(self, bupper: FloatArray, blower: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(c, K)`` with ``c + K θ = [f; bupper; blower]``, checked at one θ."""
-        qp, form = self.qp, self.form
-        n, k = qp.n, bupper.size
-        matrix = np.zeros((n + 2 * k, qp.n_params))
-        matrix[:n] = qp.q_theta
-        upper = form.side > 0  # the row that sets its constraint's upper limit, or the lower
-        target = np.where(upper, n + form.constraint, n + k + form.constraint)
-        sign = np.where(upper, 1.0, -1.0) / form.scale
-        matrix[target] = sign[:, None] * qp.h_theta
-        offset = np.concatenate([qp.q0, bupper, blower])
-        probe = np.random.default_rng(0).uniform(-1.0, 1.0, qp.n_params)
-        at_probe = qp.instantiate(probe)
-        _, up, low, _ = daqp_arrays(at_probe, to_two_sided(at_probe))
-        if not np.allclose(offset + matrix @ probe, np.concatenate([at_probe.q, up, low])):
-            raise ConfigError(
-                f"{qp.name}: DAQP's limits are not one affine map of θ (several rows set one "
-                "limit); solve with tmpc.solvers.solve(qp, 'daqp') instead"
-            )
-        return np.ascontiguousarray(offset), np.ascontiguousarray(matrix)
 
     def solve(self, theta: FloatArray) -> tuple[FloatArray, FloatArray] | None:
         """``(x, y)`` (one ``y >= 0`` per row) of DAQP's optimal answer at θ, or ``None``.

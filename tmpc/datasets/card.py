@@ -225,7 +225,7 @@ def _episode_lines(episodes: dict[str, Any] | None) -> list[str]:
     if not episodes:
         return []
     shares = episodes["empty_share_if_steps"]
-    text = ", ".join(f"{n}: {_pct(v)}" for n, v in shares.items())
+    text = ", ".join(f"{n}: {_pct(shares[n])}" for n in sorted(shares, key=int))
     return [
         f"| closed-loop episodes (steps each) | {episodes['episodes']} "
         f"({episodes['episode_steps']}) |",

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tmpc.control.daqp_hot import daqp_vector_map
 from tmpc.errors import ConfigError
 from tmpc.qp.certificate import PROFILES, certify
 from tmpc.qp.parametric import ParametricQP
@@ -72,32 +73,6 @@ def relative_dz(z: FloatArray | None, z_star: FloatArray) -> float:
     return float(np.max(np.abs(z - z_star)) / max(1.0, float(np.max(np.abs(z_star)))))
 
 
-def _affine_map(parametric: ParametricQP) -> tuple[FloatArray, FloatArray, int, int]:
-    """``(offset, matrix, n, s)`` with ``offset + matrix @ θ = [f; bupper; blower]`` of DAQP.
-
-    Built from the adapter's own conversion at θ = 0 and the unit vectors (the map is
-    affine: the two-sided structure depends on ``G`` alone), and checked at a random θ.
-    """
-    d = parametric.n_params
-
-    def stacked(theta: FloatArray) -> FloatArray:
-        qp = parametric.instantiate(theta)
-        _, bupper, blower, _ = daqp_arrays(qp, to_two_sided(qp))
-        return np.concatenate([qp.q, bupper, blower])
-
-    offset = stacked(np.zeros(d))
-    matrix = np.column_stack([stacked(e) - offset for e in np.eye(d)]) if d else np.zeros((0, 0))
-    probe = np.random.default_rng(0).uniform(-1.0, 1.0, d)
-    expected = stacked(probe)
-    if not np.allclose(offset + matrix @ probe, expected, rtol=1e-9, atol=1e-9):
-        raise ConfigError(
-            f"{parametric.name}: DAQP's bounds are not affine in θ (duplicate rows?); "
-            "the lean DAQP baseline needs a QP whose one-sided rows map to one bound each"
-        )
-    s = (offset.size - parametric.n) // 2
-    return np.ascontiguousarray(offset), np.ascontiguousarray(matrix), parametric.n, s
-
-
 class LeanDaqp:
     """DAQP as a practitioner runs it in an MPC loop (see the module docstring).
 
@@ -119,7 +94,8 @@ class LeanDaqp:
         self._form = to_two_sided(qp)
         self._A, _, _, self._sense = daqp_arrays(qp, self._form)
         self._A = np.ascontiguousarray(self._A)
-        self._offset, self._matrix, self._n, self._s = _affine_map(parametric)
+        self._offset, self._matrix = daqp_vector_map(parametric)
+        self._n, self._s = parametric.n, (self._offset.size - parametric.n) // 2
         self._P = np.ascontiguousarray(parametric.P)
         self._model: Any = daqp.Model() if hot else None
         self._ready = False

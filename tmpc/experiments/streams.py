@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.errors import ConfigError, DataNotFoundError, SolverFailedError
+from tmpc.errors import ConfigError, SolverFailedError
 from tmpc.robots.base import Robot
 
 __all__ = ["STREAMS", "Stream", "dataset_stream", "has_reference", "switch_stream"]
@@ -87,24 +87,13 @@ class Stream:
 
 
 def dataset_stream(data_dir: Path, robot: str, kind: str, n: int, split_seed: int = 0) -> Stream:
-    """The first ``n`` test instances of ``<data_dir>/<kind>/<robot>`` in stream order."""
-    from tmpc.datasets.spec import PROTOCOLS
-    from tmpc.datasets.store import load_dataset
+    """The first ``n`` test instances of ``<data_dir>/<kind>/<robot>`` in stream order (the
+    split's index order: on closed-loop data episode by episode, step by step)."""
+    from tmpc.experiments.sweep_setup import load_test_split
 
     if kind not in ("closed_loop", "iid"):
         raise ConfigError(f"dataset streams are closed_loop or iid, got {kind!r}")
-    dataset = load_dataset(data_dir / kind / robot)
-    if dataset.protocol != kind:
-        raise ConfigError(
-            f"{dataset.path} holds {dataset.protocol} data, not {kind}; regenerate it with "
-            f"`tmpc data --robot {robot} --sampler {PROTOCOLS[kind]}`"
-        )
-    test = dataset.split(split_seed).test
-    if kind == "closed_loop":  # time order: episode by episode, step by step
-        test = test[np.lexsort((dataset.steps[test], dataset.episodes[test]))]
-    test = test[:n]
-    if test.size == 0:
-        raise DataNotFoundError(f"the test split of {dataset.path} is empty")
+    dataset, test = load_test_split(data_dir, kind, robot, split_seed, n)
     segment = np.full(test.size, "all")
     start = dataset.steps[test] == 0 if kind == "closed_loop" else None
     return Stream(robot, kind, dataset.theta[test], dataset.z[test], segment, start)

@@ -7,12 +7,13 @@ the data both kernels read (the compiled one and the NumPy reference of
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import solve_triangular
 
 from tmpc.errors import InvalidProblemError
@@ -28,6 +29,7 @@ __all__ = [
     "Failure",
     "RangeSpaceData",
     "shift_map",
+    "stage_shift",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -76,18 +78,23 @@ def shift_map(rows: RowMetadata) -> IntArray:
     or no stage at all) keeps its own status. ``shifted = previous[shift_map(rows)]``
     is the warm start every MPC practitioner uses, as a working set.
     """
+    return stage_shift(rows.stage, rows.quantity, rows.side)
+
+
+def stage_shift(stage: ArrayLike, quantity: Sequence[str], side: ArrayLike) -> IntArray:
+    """:func:`shift_map` from the rows' ``stage``, ``quantity`` and ``side`` arrays."""
+    stages, sides = np.asarray(stage, dtype=np.int64), np.asarray(side, dtype=np.int64)
     count: dict[tuple[str, int, int], int] = {}
     keys: list[tuple[str, int, int, int]] = []
-    for j in range(rows.m):
-        stage, side = int(rows.stage[j]), int(rows.side[j])
-        key = (rows.quantity[j], side, stage)
+    for j in range(len(quantity)):
+        key = (quantity[j], int(sides[j]), int(stages[j]))
         occurrence = count[key] = count.get(key, -1) + 1
-        keys.append((rows.quantity[j], side, stage, occurrence))
+        keys.append((*key, occurrence))
     where = {key: j for j, key in enumerate(keys)}
-    source = np.arange(rows.m, dtype=np.int64)
-    for j, (quantity, side, stage, occurrence) in enumerate(keys):
-        if stage >= 0:
-            source[j] = where.get((quantity, side, stage + 1, occurrence), j)
+    source = np.arange(len(quantity), dtype=np.int64)
+    for j, (name, row_side, row_stage, occurrence) in enumerate(keys):
+        if row_stage >= 0:
+            source[j] = where.get((name, row_side, row_stage + 1, occurrence), j)
     return source
 
 

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from tmpc.learn.features import ProblemSpec
 from tmpc.learn.metrics import active_set_metrics
 from tmpc.learn.training.training_data import THRESHOLD_KINDS, TrainingData
+from tmpc.qp.range_space_data import stage_shift
 
 __all__ = [
     "PREVIOUS_SHIFTED",
@@ -52,19 +53,10 @@ BoolArray = NDArray[np.bool_]
 
 
 def shift_map(spec: ProblemSpec) -> NDArray[np.int64]:
-    """``(m,)`` row whose previous value each row takes in :func:`shifted`.
-
-    Row ``i`` of stage ``k`` limiting quantity ``q`` (side ``s``) takes the row of
-    stage ``k + 1`` with the same quantity and side; without one (the last
-    stage, rows of no stage) it keeps its own previous value.
-    """
-    rows = list(zip(spec.row_stage, spec.row_quantity, spec.row_side, strict=True))
-    lookup = {(int(k), q, int(s)): i for i, (k, q, s) in enumerate(rows)}
-    source = np.arange(len(rows), dtype=np.int64)
-    for i, (k, q, s) in enumerate(rows):
-        if k >= 0:
-            source[i] = lookup.get((int(k) + 1, q, int(s)), i)
-    return source
+    """``(m,)`` row whose previous value each row takes in :func:`shifted`: the
+    :func:`tmpc.qp.range_space_data.shift_map` of the spec's rows (row ``(k + 1, q, s)``
+    becomes ``(k, q, s)``; the last stage and rows of no stage keep their own value)."""
+    return stage_shift(spec.row_stage, spec.row_quantity, spec.row_side)
 
 
 def shifted(previous: BoolArray, source: NDArray[np.int64]) -> BoolArray:

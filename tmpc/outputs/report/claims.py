@@ -148,7 +148,8 @@ def _episode_lines(ctx: ReportContext, protocol: str) -> list[str]:
         episodes = cards[robot].get("episodes") or {}
         shares = episodes.get("empty_share_if_steps", {})
         if shares:
-            text = ", ".join(f"{pct(v)} at {n}" for n, v in shares.items())
+            lengths = sorted(shares, key=int)  # JSON keys: a sorted dump orders "10" before "5"
+            text = ", ".join(f"{pct(shares[n])} at {n}" for n in lengths)
             parts.append(f"{robot}: {text}")
     if not parts:
         return []
