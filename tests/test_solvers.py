@@ -2,7 +2,8 @@
 
 Parametrised over the paper's seven solvers and the installed extras. A
 problem listed in its adapter's ``conformance_exceptions`` is expected to fail
-(strict xfail: an exception that starts to pass is reported). The template
+(a recorded xfail, not a strict one: a newer solver release that solves it shows as XPASS in
+the summary instead of failing the suite). The template
 ``SolverAdapter.solve`` is tested on scripted adapters.
 """
 
@@ -70,7 +71,7 @@ def _require(solver: str) -> None:
 def _expect_exception(request: pytest.FixtureRequest, solver: str, problem: str) -> None:
     reason = solvers_base.registered()[solver].conformance_exceptions.get(problem)
     if reason is not None:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=reason))
+        request.applymarker(pytest.mark.xfail(strict=False, reason=reason))
 
 
 def test_paper_solvers_are_seven_and_have_a_tolerance() -> None:

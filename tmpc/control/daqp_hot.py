@@ -103,7 +103,9 @@ class HotDaqp:
                 return np.asarray(x, dtype=float), self.form.row_duals(np.asarray(info["lam"]))
         self._ready = model.setup(self._P, f, self._A, bupper, blower, self._sense)[0] >= 0
         model.settings = {**model.settings, **self.settings}
-        x, _, flag, info = model.solve() if self._ready else (None, 0, 0, {})
+        if not self._ready:
+            return None
+        x, _, flag, info = model.solve()
         if flag not in _OPTIMAL_FLAGS:
             self._ready = False
             return None
