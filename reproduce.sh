@@ -12,4 +12,4 @@ if [ -z "${VIRTUAL_ENV:-}" ] && [ -f .venv/bin/activate ]; then
     . .venv/bin/activate
 fi
 export MPLBACKEND=Agg
-exec python -m tmpc.cli reproduce "$@"
+exec python -m tmpc.cli.reproduce "$@"

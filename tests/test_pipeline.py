@@ -198,20 +198,7 @@ def test_analytic_path_answers_any_set_without_warm_up(robot_name: str) -> None:
                     assert result.certificate.tolerances == PROFILES["default"]
 
 
-def test_warm_analytic_is_a_no_op_returning_the_count() -> None:
-    robot, thetas, solutions = reference("atlas")
-    active = np.array([s.certificate.active for s in solutions])
-    pipeline = TransformerMPC(
-        robot.qp, OraclePredictor(thetas, active), config=PipelineConfig(analytic=True)
-    )
-    before = [pipeline.solve(theta) for theta in thetas]
-    assert pipeline.warm_analytic([*active, active[0]]) == len(active) + 1
-    for theta, first in zip(thetas, before, strict=True):
-        again = pipeline.solve(theta)
-        assert first.path == again.path == "analytic"
-        np.testing.assert_array_equal(first.x, again.x)
-    with pytest.raises(ConfigError, match="analytic=True"):
-        TransformerMPC(robot.qp, OraclePredictor(thetas, active)).warm_analytic(active)
+def test_kkt_cache_size_is_accepted_and_unused() -> None:
     assert PipelineConfig(kkt_cache_size=0).kkt_cache_size == 0  # accepted, unused
     with pytest.raises(ConfigError, match="kkt_cache_size"):
         PipelineConfig(kkt_cache_size=-1)

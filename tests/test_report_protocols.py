@@ -24,7 +24,7 @@ from report_fixtures import (
 from tmpc import paper
 from tmpc.outputs.report import README_END, README_START, build_report, update_readme
 from tmpc.outputs.report.context import pct, times
-from tmpc.outputs.report.headline import TERMS
+from tmpc.outputs.report.headline import TERMS, baseline_clause
 from tmpc.outputs.report.solver_families import ALGORITHMS, FAMILIES, geomean
 from tmpc.outputs.report.step_section import ACCOUNTING_MODULES
 
@@ -93,6 +93,51 @@ def test_three_sentences_state_the_measured_numbers(folders: Path, report: str) 
     head = speedups[speedups.protocol == "closed_loop"]
     faster = int((head.speedup_tmpc_paper > 1).sum())
     assert f"faster than the solver alone in {faster} of {len(head)}" in first
+
+
+def test_the_accuracy_sentence_compares_with_the_previous_step_baseline(
+    folders: Path, report: str, tmp_path: Path
+) -> None:
+    first = section(report, "## Summary").split("\n\n")[1].split(" For comparison")[0]
+    # fixture: previous_shifted 0.5 on closed loop, the transformer 0.90 / 0.92 / 0.94
+    baseline = " / ".join(
+        pct(_value(_accuracy(folders), "closed_loop", r, "previous_shifted", "exact_accuracy"))
+        for r in ("upkie", "crazyflie", "atlas")
+    )
+    assert baseline == "50.0 % / 50.0 % / 50.0 %"
+    assert (
+        "close to the paper's 89.0 % / 92.0 % / 95.8 %, and above the previous step's active "
+        f"set shifted by one stage, which is right on {baseline};"
+    ) in first
+    summary = section(report, "## Summary")
+    row = table_row(summary, "previous-step shifted active set exact accuracy, atlas")
+    assert row[1:4] == ["(not reported)", "50.0 %", "–"]  # no previous step on i.i.d.
+    results = tmp_path / "results"
+    results.mkdir()
+    for path in (folders / "results").glob("*.csv"):
+        (results / path.name).write_bytes(path.read_bytes())
+    accuracy = _accuracy(folders)
+    better = (accuracy.model == "previous_shifted") & (accuracy.robot != "upkie")
+    accuracy.loc[better, "exact_accuracy"] = 0.97
+    accuracy.to_csv(results / "accuracy.csv", index=False)
+    first = section(_build(folders, results), "## Summary").split("\n\n")[1]
+    assert (
+        "95.8 %, above the previous step's active set shifted by one stage on upkie and below "
+        "it on crazyflie / atlas; that baseline is right on 50.0 % / 97.0 % / 97.0 %;"
+    ) in first.split(" For comparison")[0]
+
+
+def test_baseline_clause_says_above_or_below_as_the_numbers_are_written() -> None:
+    ours = {"upkie": 0.902, "crazyflie": 0.878, "atlas": 0.963}
+    below = baseline_clause(ours, {"upkie": 0.916, "crazyflie": 0.913, "atlas": 0.973})
+    assert below == (
+        ", but below the previous step's active set shifted by one stage, which is right on "
+        "91.6 % / 91.3 % / 97.3 %"
+    )
+    level = baseline_clause({"upkie": 0.9021}, {"upkie": 0.9024})  # both 90.2 %
+    assert level.startswith(", and level with the previous step's")
+    assert baseline_clause(ours, {}) == ""
+    assert baseline_clause(ours, {"atlas": 0.5}).endswith("right on 50.0 % (atlas)")
 
 
 def test_readme_block_defines_every_term_before_the_table(folders: Path, tmp_path: Path) -> None:

@@ -4,6 +4,7 @@
   (environment variable ``TMPC_DATA_DIR``, default the repository's ``data/``
   folder, which ships the Atlas QP, the Crazyflie A/B and qpbenchmark's MPC
   problems with their ``PROVENANCE.md`` files).
+* :func:`progress_bar` — every progress bar: shown on a terminal only, never in a log.
 * :func:`from_dict` — build a config dataclass from a mapping, rejecting
   unknown fields and values of the wrong type with a clear message.
 * :func:`apply_overrides` — ``dataclasses.replace`` with the same checks, for
@@ -21,6 +22,7 @@ import dataclasses
 import inspect
 import os
 import re
+import sys
 import types
 import typing
 from collections.abc import Mapping
@@ -41,6 +43,7 @@ __all__ = [
     "from_dict",
     "load_yaml",
     "parse_override",
+    "progress_bar",
     "reference_file",
     "to_dict",
 ]
@@ -59,6 +62,15 @@ def data_dir() -> Path:
     """The reference-data directory: ``$TMPC_DATA_DIR``, or the repository's ``data/``."""
     configured = os.environ.get(DATA_DIR_ENV)
     return Path(configured).expanduser() if configured else DEFAULT_DATA_DIR
+
+
+def progress_bar(iterable: Any = None, *, quiet: bool = False, **options: Any) -> Any:
+    """``tqdm(iterable, **options)``, disabled with ``quiet`` or off a TTY (no ``\\r`` in logs)."""
+    from tqdm import tqdm
+
+    stream = options.get("file") or sys.stderr
+    shown = not quiet and bool(getattr(stream, "isatty", lambda: False)())
+    return tqdm(iterable, disable=not shown, **options)
 
 
 def reference_file(*parts: str, directory: Path | str | None = None) -> Path:

@@ -193,3 +193,10 @@ def run(settings: ReproduceSettings) -> int:
     seconds = run_stages(config, Path(out).resolve(), set(settings.force))
     print(f"tmpc reproduce: finished in {seconds:.0f} s", flush=True)
     return 0
+
+
+if __name__ == "__main__":  # ./reproduce.sh: its own usage, so a bad option lists the script's
+    from tmpc.cli.main import script_main
+
+    stages = "stages (for --force), in order: " + " ".join(stage.name for stage in STAGES)
+    raise SystemExit(script_main(("reproduce",), "./reproduce.sh", epilog=stages))

@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from tmpc.config import apply_overrides, from_dict, load_yaml, to_dict
-from tmpc.errors import ConfigError
+from tmpc.errors import ConfigError, DataNotFoundError
 from tmpc.learn.training.settings import MODELS, ModelsConfig, default_config, merge_fields
 
 __all__ = ["TrainSettings", "load_config", "run", "train_robot", "up_to_date"]
@@ -219,8 +219,9 @@ def train_robot(
     dataset = load_dataset(data)
     if dataset.robot != robot:
         raise ConfigError(
-            f"{data} holds a dataset of robot {dataset.robot!r}, not {robot!r}; pass "
-            f"--data datasets/{robot} or --robot {dataset.robot}"
+            f"{data} holds a dataset of robot {dataset.robot!r}, not {robot!r}; pass --data "
+            f"datasets/<protocol>/{robot} (e.g. datasets/closed_loop/{robot}) or --robot "
+            f"{dataset.robot}"
         )
     training = TrainingData.build(dataset, split_seed=config.split_seed)
     metas = []
@@ -249,6 +250,18 @@ def train_robot(
     return metas
 
 
+def _require_dataset(data: Path, robot: str) -> None:
+    """A :class:`DataNotFoundError` saying where datasets live, unless ``data`` holds one."""
+    if not (data / "dataset.json").is_file():
+        raise DataNotFoundError(
+            f"no tmpc dataset in {data} (no dataset.json). Datasets live in "
+            f"datasets/<protocol>/<robot>: make one with `tmpc data --robot {robot} --sampler "
+            f"closed_loop` (writes datasets/closed_loop/{robot}, the paper's protocol) or "
+            f"`--sampler random` (datasets/iid/{robot}), then train on it with "
+            f"`tmpc train --robot {robot} --data datasets/closed_loop/{robot}`"
+        )
+
+
 def _protocol(data: Path) -> str:
     """The protocol of the dataset in ``data`` (from its ``dataset.json``)."""
     from tmpc.datasets.spec import protocol_of
@@ -264,6 +277,7 @@ def run(settings: TrainSettings) -> int:
     resolve_device(settings.device)  # a bad --device fails before the data is loaded
     config = load_config(settings.config, settings.epochs, settings.robot)
     data = settings.data or Path("datasets") / "iid" / settings.robot
+    _require_dataset(data, settings.robot)
     out = settings.out or Path("models") / _protocol(data) / settings.robot
     train_robot(
         settings.robot,

@@ -7,6 +7,8 @@
 * :mod:`~tmpc.control.loop` — :class:`TransformerMPC`: predict → reduce → solve → verify →
   repair → full;
 * :mod:`~tmpc.control.step` — :class:`StepController`: the lean certified step
-  ``u, status = step(θ)`` (previous set shifted → prediction → DAQP hot, one compiled call);
-* :mod:`~tmpc.control.daqp_hot` — :class:`HotDaqp`, the step's DAQP fallback.
+  ``u0, candidate = step(θ)`` (previous set shifted → prediction → DAQP hot, one compiled call);
+* :mod:`~tmpc.control.daqp_hot` — :class:`HotDaqp`, the step's DAQP fallback;
+* :mod:`~tmpc.control.plant_commands` — what a control loop calls on both controllers:
+  ``command(θ)`` (the absolute input), ``controller(θ)`` (z*, for ``robot.simulate``), ``reset``.
 """

@@ -60,6 +60,9 @@ qpOASES), steps 2–5 are replaced by the full QP in the backend's persistent
 workspace (``_solve_hot``), started from the rows with :math:`p_i \ge 0.5`; its
 answer is polished unless the workspace's answers are exact
 (``adapter.exact_hot``: DAQP), and one that does not certify goes to step 6.
+
+In a control loop (:mod:`tmpc.control.plant_commands`): ``command(θ)`` is the input to
+apply, ``controller(θ)`` the ``z*`` that ``robot.simulate`` takes; ``last_result()``.
 """
 
 from __future__ import annotations
@@ -72,6 +75,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from tmpc.control.exactness import ExactGate
+from tmpc.control.plant_commands import PlantCommands
 from tmpc.control.polishing import Polisher
 from tmpc.control.reduced import ReducedPath, primal_start
 from tmpc.control.types import (
@@ -97,7 +101,7 @@ from tmpc.solvers.base import Workspace
 __all__ = ["PATHS", "PipelineConfig", "Result", "Timing", "TransformerMPC"]
 
 
-class TransformerMPC:
+class TransformerMPC(PlantCommands):
     """Predict → reduce → solve → verify → repair → full, certified (see the module docstring).
 
     Parameters
@@ -154,6 +158,7 @@ class TransformerMPC:
                     f"{config.solver} has none: use hot_fallback=False"
                 )
             self._hot = self.adapter.sequence(self._settings)
+        self._last: Result | None = None
         self._analytic = None
         if config.analytic:
             from tmpc.qp.analytic import AnalyticSolver
@@ -189,13 +194,6 @@ class TransformerMPC:
         """The backend's persistent workspace of ``hot_fallback`` (``None`` without it)."""
         return self._hot
 
-    def warm_analytic(self, active_sets: Any) -> int:
-        """A no-op kept for compatibility: the analytic path solves any set as it comes
-        (:meth:`tmpc.qp.analytic.AnalyticSolver.warm`); returns how many sets were given."""
-        if self._analytic is None:
-            raise ConfigError("warm_analytic needs a pipeline built with analytic=True")
-        return self._analytic.warm(active_sets)
-
     def solve_full(self, theta: ArrayLike) -> Solution:
         """The plain full solve with the configured backend (certified), for comparison."""
         return solve_qp(
@@ -204,6 +202,21 @@ class TransformerMPC:
             settings=self.config.settings,
             tolerances=self.tolerances,
         )
+
+    def _solved(self, theta: ArrayLike) -> np.ndarray:
+        self._last = self.solve(theta)
+        return self._last.x
+
+    def last_result(self) -> Result:
+        """The :class:`Result` of the last ``command(θ)`` or ``controller(θ)`` call."""
+        if self._last is None:
+            raise ConfigError("no step has been answered yet: call command(θ) first")
+        return self._last
+
+    def reset(self) -> None:
+        """A new episode: the loop keeps no working set between solves (only the hot
+        backend's workspace, which any θ may use); the last result is forgotten."""
+        self._last = None
 
     # -- the loop ---------------------------------------------------------------------------
 

@@ -1,4 +1,4 @@
-r"""The lean certified MPC step: ``u, status = controller.step(θ)``.
+r"""The lean certified MPC step: ``u0, candidate = controller.step(θ)``.
 
 :class:`StepController` answers one MPC step with the exact optimum of the
 robot's QP at θ, trying candidate working sets in order and **certifying each
@@ -17,15 +17,24 @@ before it is used** (the range-space kernel, :mod:`tmpc.qp.range_space`):
 Candidates 1 and 2, with up to two repair rounds each, run in **one compiled call**
 (``tmpc.qp._kernels.RangeSpace.step``), which also runs the deployed forward of
 Π^c (``tmpc.learn._forward``) when the previous set fails: no Python object is
-created on that path but the returned ``u`` (a copy) and the call's integer.
+created on that path but the returned ``u0`` (a copy) and the call's integer.
 Batch 1, one thread. Every returned answer holds at the ``exact`` certificate
 profile; an infeasible θ raises :class:`~tmpc.errors.InfeasibleProblemError`
 (from DAQP), and a step no candidate certifies raises
 :class:`~tmpc.errors.SolverFailedError`.
 
->>> controller = StepController.load("models/closed_loop/upkie/transformer")  # doctest: +SKIP
->>> u, status = controller.step(theta)        # u: first-stage inputs, status: a Candidate
+**What to apply.** :meth:`~StepController.step` returns the QP's first-stage inputs
+``u0 = z*[:nu]``, the leanest answer (what the step benchmark times). For robots
+whose QP is in deviation coordinates it is a *deviation*: the Crazyflie's from
+hover thrust, Atlas' from ``u_ref - K δx``. The command to apply, in the robot's
+units, is :meth:`~tmpc.control.plant_commands.PlantCommands.command`; the
+controller itself is what :meth:`tmpc.robots.base.Robot.simulate` takes.
+
+>>> controller = StepController.load("models/closed_loop/crazyflie")  # doctest: +SKIP
+>>> motors = controller.command(theta)        # absolute motor commands in [0, 1]
+>>> du, candidate = controller.step(theta)    # the QP's Δu_0 (from hover), and a Candidate
 >>> result = controller.last_result()          # z, y, active set, certificate, rounds
+>>> loop = robot.simulate(x0, controller, 50)  # closed loop; resets the controller first
 """
 
 from __future__ import annotations
@@ -39,8 +48,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.control.daqp_hot import HotDaqp
+from tmpc.control.plant_commands import PlantCommands
 from tmpc.control.types import WORKING_SET_THRESHOLD
-from tmpc.errors import ConfigError, SolverFailedError
+from tmpc.errors import ConfigError, InfeasibleProblemError, SolverFailedError
 from tmpc.learn.predictor import Predictor
 from tmpc.qp.certificate import Certificate
 from tmpc.qp.parametric import ParametricQP
@@ -68,8 +78,8 @@ class StepResult:
     Attributes
     ----------
     u:
-        ``(nu,)`` first-stage inputs: the first ``nu`` entries of ``z`` (the robot's
-        ``first_input(z, θ)`` turns them into the absolute command).
+        ``(nu,)`` the QP's first-stage inputs ``z[:nu]`` — a deviation for robots whose
+        QP is in deviation coordinates (Crazyflie, Atlas); ``command`` is what to apply.
     z:
         ``(n,)`` the exact optimum of the QP at θ.
     y:
@@ -93,7 +103,7 @@ class StepResult:
     certificate: Certificate
 
 
-class StepController:
+class StepController(PlantCommands):
     """Certified MPC steps from candidate working sets (see the module docstring).
 
     Parameters
@@ -106,10 +116,12 @@ class StepController:
         The compiled deployed forward of the same Π^c (``tmpc.learn._forward.Forward``),
         run inside the compiled step; without it ``predictor.predict`` runs in Python.
     nu:
-        Inputs per stage (``u`` is ``z[:nu]``); ``robot.nu`` when a robot is given,
+        Inputs per stage (``u0`` is ``z[:nu]``); ``robot.nu`` when a robot is given,
         else all of ``z``.
     robot:
-        The robot the QP belongs to (for ``nu``; kept as :attr:`robot`).
+        The robot the QP belongs to (for ``nu`` and :meth:`command`; kept as
+        :attr:`robot`). Any :class:`~tmpc.robots.base.Robot`, a
+        :class:`~tmpc.robots.linear.LinearRobot` included.
     use_previous:
         Try the previous step's shifted set first (``False``: the transformer-only variant).
     threshold:
@@ -215,7 +227,8 @@ class StepController:
     # -- the step --------------------------------------------------------------------------
 
     def step(self, theta: ArrayLike) -> tuple[FloatArray, Candidate]:
-        """``(u, candidate)``: the first-stage inputs of the certified optimum at θ, and
+        """``(u0, candidate)``: the QP's first-stage inputs ``z*[:nu]`` of the certified
+        optimum at θ (a deviation for Crazyflie and Atlas: apply :meth:`command`), and
         which candidate gave it (the full answer: :meth:`last_result`)."""
         try:
             found = self._native_step(theta, self.use_previous, self.threshold)
@@ -260,6 +273,11 @@ class StepController:
         self.kernel.reset()
         self._answered = False
 
+    def _solved(self, theta: ArrayLike) -> FloatArray:
+        """:meth:`step`, then its ``z*`` (the kernel's buffer, or the exact path's answer)."""
+        self.step(theta)
+        return self._exact_answer.z if self._exact_answer is not None else self.kernel.z
+
     def _slow_path(self, theta: ArrayLike) -> int:
         """The Python predictor (when not compiled into the step), then DAQP: the candidate."""
         if self._python_predict is not None:
@@ -268,8 +286,17 @@ class StepController:
                 return int(Candidate.PREDICTED)
         try:
             return self._fallback(theta)
-        except Exception:
+        except InfeasibleProblemError as error:
             self.kernel.reset()  # no certified answer: the next step starts afresh
+            self._answered = False
+            raise InfeasibleProblemError(
+                f"{error} In closed loop, an infeasible step means the state left the region "
+                f"where the {self.qp.name} MPC can meet its constraints: check that the loop "
+                "applies controller.command(θ), the absolute input, to the plant (step()'s u0 "
+                "is the QP's first-stage input, a deviation for some robots)"
+            ) from error
+        except Exception:
+            self.kernel.reset()
             self._answered = False
             raise
 

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from tmpc.errors import ConfigError
 from tmpc.qp.certificate import PROFILES, Certificate
 from tmpc.qp.solution import Solution
+from tmpc.solvers.base import solver_name
 
 __all__ = [
     "LOOSE_ACTIVE",
@@ -243,6 +244,7 @@ class PipelineConfig:
             raise ConfigError(
                 f"tolerances must be one of {', '.join(PROFILES)}, got {self.tolerances!r}"
             )
+        object.__setattr__(self, "solver", solver_name(self.solver))  # "DAQP" → "daqp"
 
 
 @dataclass

@@ -47,8 +47,8 @@ work, of parallelism and of resuming:
 
 >>> from tmpc.datasets.generate import generate
 >>> from tmpc.datasets.spec import GenerationConfig
->>> config = GenerationConfig(n=20000)
->>> report = generate("crazyflie", "datasets/crazyflie", config)  # doctest: +SKIP
+>>> config = GenerationConfig(n=20000, sampler="closed_loop")  # datasets/<protocol>/<robot>
+>>> report = generate("crazyflie", "datasets/closed_loop/crazyflie", config)  # doctest: +SKIP
 >>> report.stored, report.failed  # doctest: +SKIP
 """
 
@@ -63,7 +63,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tmpc.config import to_dict
+from tmpc.config import progress_bar, to_dict
 from tmpc.datasets.chunks import ChunkResult, ChunkTask, cached_robot, plan_chunks, solve_chunk
 from tmpc.datasets.executors import run_tasks
 from tmpc.datasets.spec import GenerationConfig, RobotSpec
@@ -324,10 +324,8 @@ def _compute(
     on_chunk: ChunkHook | None,
 ) -> None:
     """Compute ``tasks`` and write each chunk: its log, then its ``.npz`` (its presence = done)."""
-    from tqdm import tqdm
-
     done = n - sum(t.count for t in tasks)
-    bar = tqdm(total=n, initial=done, unit="QP", desc=name, disable=quiet or None)
+    bar = progress_bar(total=n, initial=done, unit="QP", desc=name, quiet=quiet)
     with bar:
         for result in run_tasks(solve_chunk, tasks, workers=workers, scheduler=scheduler):
             first = result.task.first

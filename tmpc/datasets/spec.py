@@ -16,6 +16,7 @@ from typing import Any, Literal
 from tmpc.errors import ConfigError, SolverNotAvailableError
 from tmpc.qp.certificate import PROFILES
 from tmpc.robots.base import Robot
+from tmpc.solvers import solver_name
 
 __all__ = ["PROTOCOLS", "GenerationConfig", "RobotSpec", "Sampler", "protocol_of"]
 
@@ -93,6 +94,8 @@ class GenerationConfig:
             )
         if isinstance(self.fallback_solvers, str | list):
             raise ConfigError("fallback_solvers must be a tuple of solver names")
+        object.__setattr__(self, "solver", solver_name(self.solver))  # any case: --solver DAQP
+        object.__setattr__(self, "fallback_solvers", tuple(map(solver_name, self.fallback_solvers)))
 
     @property
     def solvers(self) -> tuple[str, ...]:

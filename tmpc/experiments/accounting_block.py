@@ -51,6 +51,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
+from tmpc.config import progress_bar
 from tmpc.errors import TmpcError
 from tmpc.experiments.clock import Timed, round_robin, single_thread
 from tmpc.learn.predictor import OraclePredictor, Predictor
@@ -296,10 +297,9 @@ def _row(
 
 def measure_block(block: BlockForms, config: Any, label: str) -> pd.DataFrame:
     """Every form's methods on every instance of ``block``, one row per (form, instance, method)."""
-    from tqdm import tqdm
-
     n = block.thetas.shape[0]
-    with single_thread(), tqdm(total=n, desc=label, disable=config.quiet, leave=False) as bar:
+    bar = progress_bar(total=n, desc=label, quiet=config.quiet, leave=False)
+    with single_thread(), bar:
         timed = round_robin(_calls(block), n, config.repeats, config.warmup, lambda _: bar.update())
     rows = []
     for name, form in block.forms.items():

@@ -31,6 +31,7 @@ from tmpc.errors import ConfigError
 from tmpc.experiments.bench_settings import RobotBenchSettings
 from tmpc.experiments.clock import single_thread
 from tmpc.provenance import write_run_info
+from tmpc.solvers import solver_name
 
 __all__ = [
     "SIGNAL_COLUMNS",
@@ -69,6 +70,7 @@ class ClosedLoopSettings(RobotBenchSettings):
     def __post_init__(self) -> None:
         if self.episodes <= 0 or self.steps <= 0:
             raise ConfigError("episodes and steps must be positive")
+        object.__setattr__(self, "solver", solver_name(self.solver))
 
 
 @dataclass

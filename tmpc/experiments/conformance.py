@@ -24,7 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tmpc.config import progress_bar
 from tmpc.errors import ConfigError
+from tmpc.solvers import solver_name
 
 __all__ = ["COLUMNS", "SolversSettings", "family_of", "run", "summarise"]
 
@@ -65,6 +67,7 @@ class SolversSettings:
     def __post_init__(self) -> None:
         if self.repeats < 1:
             raise ConfigError(f"--repeats must be >= 1, got {self.repeats}")
+        object.__setattr__(self, "solvers", tuple(map(solver_name, self.solvers)))
 
 
 def family_of(problem: str) -> str:
@@ -147,7 +150,6 @@ def benchmark(
 ) -> list[dict[str, Any]]:
     """One record per solve, for every (problem, solver, repeat)."""
     from threadpoolctl import threadpool_limits
-    from tqdm import tqdm
 
     from tmpc.qp.qpbenchmark import load_problem
     from tmpc.solvers import solve
@@ -156,7 +158,7 @@ def benchmark(
     records = []
     with threadpool_limits(limits=1):
         _warm_up(solvers, loaded)
-        bar = tqdm(total=len(problems) * len(solvers), disable=not progress, unit="pair")
+        bar = progress_bar(total=len(problems) * len(solvers), quiet=not progress, unit="pair")
         for name, qp in loaded.items():
             for solver in solvers:
                 for repeat in range(repeats):
@@ -197,7 +199,7 @@ def run(settings: SolversSettings) -> int:
 
     solvers = _choose_solvers(settings.solvers)
     problems = _choose_problems(settings.problems)
-    progress = not settings.quiet and sys.stderr.isatty()
+    progress = not settings.quiet
     records = benchmark(solvers, problems, settings.repeats, progress)
     frame = pd.DataFrame.from_records(records, columns=list(COLUMNS))
     out = settings.out

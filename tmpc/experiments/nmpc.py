@@ -19,7 +19,6 @@ and prints the summary table (medians and means per K and method).
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -85,9 +84,8 @@ def run(settings: NMPCBenchSettings) -> int:
     work = settings.work or Path("runs") / "nmpc" / config.name
     with single_thread():
         solver = NMPCSolver(NMPCProblem(config.problem))
-        progress_quiet = settings.quiet or not sys.stderr.isatty()
-        model, _ = prepare_model(config, work, solver, settings.retrain, progress_quiet)
-        rows = run_experiment(config, model, solver, progress_quiet)
+        model, _ = prepare_model(config, work, solver, settings.retrain, settings.quiet)
+        rows = run_experiment(config, model, solver, settings.quiet)
         frame = pd.DataFrame(rows, columns=COLUMNS)
     out = settings.out
     out.parent.mkdir(parents=True, exist_ok=True)

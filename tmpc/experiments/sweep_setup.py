@@ -22,7 +22,7 @@ import numpy as np
 from tmpc.config import to_dict
 from tmpc.errors import ConfigError, DataNotFoundError
 from tmpc.experiments.bench_settings import RobotBenchSettings
-from tmpc.solvers import SOLVERS
+from tmpc.solvers import SOLVERS, solver_name
 
 __all__ = [
     "PROTOCOL",
@@ -95,6 +95,7 @@ class SweepSettings(RobotBenchSettings):
 
         if self.n_instances <= 0 or self.repeats <= 0 or self.warmup < 0:
             raise ConfigError("n_instances and repeats must be > 0 and warmup >= 0")
+        object.__setattr__(self, "solvers", tuple(map(solver_name, self.solvers)))
         unknown = [p for p in self.protocols if p not in PROTOCOLS]
         if unknown or not self.protocols:
             raise ConfigError(

@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from tmpc.config import progress_bar
 from tmpc.errors import TmpcError
 from tmpc.experiments.clock import Timed, round_robin, single_thread
 from tmpc.experiments.sweep_setup import BlockContext, SweepSettings, block_context
@@ -221,12 +222,11 @@ def instance_rows(
 
 def run_block(config: SweepSettings, robot: str, solver: str, protocol: str) -> pd.DataFrame:
     """Every method on every test instance for one (protocol, robot, solver)."""
-    from tqdm import tqdm
-
     ctx = block_context(config, robot, solver, protocol)
     n = ctx.thetas.shape[0]
     calls = method_calls(ctx)
-    bar = tqdm(total=n, desc=f"{protocol}/{robot}/{solver}", disable=config.quiet, leave=False)
+    label = f"{protocol}/{robot}/{solver}"
+    bar = progress_bar(total=n, desc=label, quiet=config.quiet, leave=False)
     with single_thread(), bar:
         timed = round_robin(calls, n, config.repeats, config.warmup, lambda _: bar.update())
     rows = [row for i in range(n) for row in instance_rows(ctx, i, timed)]

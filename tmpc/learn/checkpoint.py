@@ -106,7 +106,8 @@ def read_model_json(folder: Path | str, robot_name: str | None = None) -> dict[s
     if robot_name is not None and meta["robot"] != robot_name:
         raise CheckpointError(
             f"{folder} holds a model of robot {meta['robot']!r}, not {robot_name!r}; "
-            f"load models/{robot_name}/... or train one with `tmpc train --robot {robot_name}`"
+            f"load models/<protocol>/{robot_name}/<model> (e.g. models/closed_loop/{robot_name}) "
+            f"or train one with `tmpc train --robot {robot_name}`"
         )
     for name, expected in dict(meta["files"]).items():
         file = folder / name

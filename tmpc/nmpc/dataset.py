@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.config import to_dict
+from tmpc.config import progress_bar, to_dict
 from tmpc.errors import ConfigError, DataNotFoundError
 from tmpc.nmpc.problem import NMPCProblem, Scene
 from tmpc.nmpc.sampling import ScenarioConfig, sample_scene
@@ -102,16 +102,14 @@ def generate_dataset(
     progress: bool = False,
 ) -> NMPCDataset:
     """Draw, solve and certify ``config.instances`` scenes (see the module docstring)."""
-    from tqdm import tqdm
-
     solver = solver or NMPCSolver(problem)
     rng = np.random.default_rng(config.seed)
     counts = rng.choice(np.asarray(config.obstacle_counts), size=config.instances)
     seeds = rng.integers(0, 2**31 - 1, size=config.instances)
     threshold = PROFILES[problem.config.tolerances].active
     scenes, labels, objectives, dropped = [], [], [], 0
-    for k, seed in tqdm(
-        list(zip(counts, seeds, strict=True)), disable=not progress, desc="nmpc data"
+    for k, seed in progress_bar(
+        list(zip(counts, seeds, strict=True)), quiet=not progress, desc="nmpc data"
     ):
         scene = sample_scene(problem, scenario, int(k), int(seed))
         solution = solver.solve(scene, keep=problem.reachable(scene))

@@ -22,14 +22,13 @@ Rows are tidy: one per (K, instance, method, device), see :data:`COLUMNS`.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tmpc.config import to_dict
+from tmpc.config import progress_bar, to_dict
 from tmpc.errors import ConfigError
 from tmpc.nmpc.dataset import DatasetConfig, NMPCDataset, generate_dataset, save_dataset
 from tmpc.nmpc.model import ModelConfig, TrainedModel, TransformerPredictor, load_model, train_model
@@ -228,8 +227,6 @@ def run_experiment(
     config: BenchConfig, model: TrainedModel, solver: NMPCSolver, quiet: bool = True
 ) -> list[dict[str, Any]]:
     """Solve every test scene with every method; one row each (times in seconds)."""
-    from tqdm import tqdm
-
     problem: NMPCProblem = solver.problem
     runs = _methods(config, solver, model)
     warmup = sample_scenes(
@@ -239,7 +236,7 @@ def run_experiment(
         solve(warmup[0])
     rows: list[dict[str, Any]] = []
     total = len(config.obstacle_counts) * config.instances
-    bar = tqdm(total=total, disable=quiet or not sys.stderr.isatty(), desc="nmpc bench")
+    bar = progress_bar(total=total, quiet=quiet, desc="nmpc bench")
     for k in config.obstacle_counts:
         scenes = sample_scenes(problem, config.scenario, k, config.instances, config.seed + k)
         _prebuild(solver, k, config.methods)

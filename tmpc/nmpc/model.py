@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tmpc.config import from_dict, to_dict
+from tmpc.config import from_dict, progress_bar, to_dict
 from tmpc.errors import CheckpointError, ConfigError, DataNotFoundError
 from tmpc.nmpc.dataset import NMPCDataset
 from tmpc.nmpc.problem import NMPCProblem, Scene
@@ -223,7 +223,6 @@ def train_model(
 ) -> TrainedModel:
     """Train on ``dataset`` (batches of equal K), report validation recall and precision."""
     import torch
-    from tqdm import tqdm
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
@@ -239,7 +238,7 @@ def train_model(
     )
     loss_fn = torch.nn.BCEWithLogitsLoss(pos_weight=torch.tensor(config.pos_weight))
     history, start = [], time.perf_counter()
-    for _ in tqdm(range(config.epochs), disable=not progress, desc="nmpc model"):
+    for _ in progress_bar(range(config.epochs), quiet=not progress, desc="nmpc model"):
         network.train()
         total = 0.0
         for batch in _batches(dataset, train, config.batch_size, rng):

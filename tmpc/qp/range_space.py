@@ -190,8 +190,10 @@ class RangeSpaceKernel:
         """The tmpc error for a rejected input: θ's shape or finiteness, or the set's size."""
         array = np.asarray(theta, dtype=object)
         if array.shape != (self.d,):
+            name = self.data.qp.name
             return InvalidParameterError(
-                f"θ has shape {array.shape}; the range-space kernel expects ({self.d},)"
+                f"θ has shape {array.shape}, but the QP {name!r} takes θ of shape ({self.d},): "
+                f"is it the θ of another robot or MPC than {name}? (robot.theta(state) builds it)"
             )
         if other is not None and np.shape(other) != (self.m,):
             return InvalidParameterError(

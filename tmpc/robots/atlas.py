@@ -119,8 +119,9 @@ class AtlasConfig:
     simulation_substeps:
         RK4 sub-steps per 0.01 s step of the nonlinear simulator.
     clamp_torques:
-        When true, :meth:`Atlas.step` clamps torques to ``±τ_max`` as
-        ReLU-QP's simulation does.
+        When true, :meth:`Atlas.step` clips torques to ``±τ_max`` as ReLU-QP's
+        simulation does; it refuses, either way, torques beyond the limits by more
+        than :data:`~tmpc.robots.base.INPUT_LIMIT_TOLERANCE` (relative).
     tokens:
         How θ is cut into transformer tokens: ``"limb"`` (default), 5 tokens — the
         back and each leg and arm, each token the ``(δq_j, δv_j)`` of its joints —
@@ -348,15 +349,17 @@ class Atlas(Robot):
         return self.export.u_ref - self.export.gain @ dx + z[:N_JOINTS]
 
     def step(self, state: ArrayLike, u: ArrayLike) -> FloatArray:
-        """The rigid-body model 0.01 s later (RK4); torques clamped to ``±τ_max`` if configured."""
+        """The rigid-body model 0.01 s later (RK4) under the absolute torques ``u`` (N m).
+
+        Torques beyond ``±τ_max`` by more than the input tolerance are refused
+        (:meth:`~tmpc.robots.base.Robot.check_input`); with ``clamp_torques`` the
+        rounding within it is clipped, as ReLU-QP's simulation clamps.
+        """
         x = np.asarray(state, dtype=float)
-        tau = np.asarray(u, dtype=float)
-        if x.shape != (self.nx,) or tau.shape != (self.nu,):
-            raise InvalidParameterError(
-                f"atlas step needs a (58,) state and (29,) torques, got {x.shape}, {tau.shape}"
-            )
-        if self.config.clamp_torques:
-            tau = np.clip(tau, -self.torque_limits, self.torque_limits)
+        if x.shape != (self.nx,):
+            raise InvalidParameterError(f"atlas step needs a (58,) state, got {x.shape}")
+        clipped = self.check_input(u)
+        tau = clipped if self.config.clamp_torques else np.asarray(u, dtype=float)
         return self.model.step(x, tau, SAMPLING_PERIOD, self.config.simulation_substeps)
 
     def _perturbations(self, n: int, rng: np.random.Generator) -> FloatArray:

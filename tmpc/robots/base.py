@@ -22,6 +22,7 @@ from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.qp.parametric import ParametricQP
 
 __all__ = [
+    "INPUT_LIMIT_TOLERANCE",
     "ClosedLoop",
     "Controller",
     "ParameterLayout",
@@ -34,8 +35,15 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: A controller maps θ to the optimal decision vector z of ``robot.qp``.
+#: A controller maps θ to the optimal decision vector z of ``robot.qp``
+#: (``tmpc.StepController`` and ``tmpc.TransformerMPC`` are such callables);
+#: :meth:`Robot.simulate` turns z into the absolute command with ``first_input``.
 Controller = Callable[[FloatArray], FloatArray]
+
+#: How far (relative to ``max(1, |limit|)``) an input may pass a limit of
+#: :meth:`Robot.input_signals` and still be applied, clipped to it: the rounding of
+#: an exact MPC answer on its bound. Farther out, :meth:`Robot.step` refuses it.
+INPUT_LIMIT_TOLERANCE = 1e-6
 
 
 def check_count(n: object, name: str = "n") -> None:
@@ -174,6 +182,50 @@ class Robot(ABC):
         """Dimension of θ."""
         return self.qp.n_params
 
+    @property
+    def nu(self) -> int:
+        """Entries of the applied input (``robot.step``'s ``u``); also the inputs per stage."""
+        signals = self.input_signals()
+        if not signals:
+            raise ConfigError(f"{self.name}: the robot documents no inputs (input_signals)")
+        return len(signals)
+
+    def check_input(self, u: ArrayLike) -> FloatArray:
+        """``u`` as the ``(nu,)`` float input :meth:`step` applies, or a tmpc error.
+
+        Raises :class:`InvalidParameterError` for a wrong size, NaN/inf entries or an
+        entry beyond a limit of :meth:`input_signals` by more than
+        :data:`INPUT_LIMIT_TOLERANCE`; an entry within that tolerance is clipped to
+        the limit.
+        """
+        signals = self.input_signals()
+        values = np.asarray(u, dtype=float)
+        if values.shape != (len(signals),):
+            raise InvalidParameterError(
+                f"{self.name}: the input has shape {values.shape}, expected ({len(signals)},) "
+                f"({', '.join(s.name for s in signals)}); in closed loop apply "
+                "controller.command(θ), the absolute command"
+            )
+        if not np.all(np.isfinite(values)):
+            raise InvalidParameterError(f"{self.name}: the input {values} has NaN/inf entries")
+        lower = np.array([s.lower for s in signals])
+        upper = np.array([s.upper for s in signals])
+        with np.errstate(invalid="ignore"):  # inf limits: inf slack, never outside
+            below = values < lower - INPUT_LIMIT_TOLERANCE * np.maximum(1.0, np.abs(lower))
+            above = values > upper + INPUT_LIMIT_TOLERANCE * np.maximum(1.0, np.abs(upper))
+        outside = below | above
+        if np.any(outside):
+            i = int(np.flatnonzero(outside)[0])
+            signal = signals[i]
+            raise InvalidParameterError(
+                f"{self.name}: input {signal.name} = {values[i]:.6g} {signal.unit} is outside "
+                f"its limits [{signal.lower:.6g}, {signal.upper:.6g}]; {self.name}.step takes "
+                "absolute commands: in closed loop apply controller.command(θ), not the QP's "
+                "first-stage inputs (a deviation for robots whose QP is in deviation "
+                "coordinates)"
+            )
+        return np.clip(values, lower, upper)
+
     def state_signals(self) -> tuple[Signal, ...]:
         """Name and unit of each entry of the simulator state (``()``: not documented)."""
         return ()
@@ -219,16 +271,26 @@ class Robot(ABC):
         steps: int,
         reference: ArrayLike | None = None,
     ) -> ClosedLoop:
-        """Run ``controller`` in closed loop for ``steps`` steps from ``x0``."""
+        """Run ``controller`` in closed loop for ``steps`` steps from ``x0``.
+
+        At each step θ = ``theta(state, reference)``, ``z = controller(θ)`` (a
+        ``tmpc.StepController`` or ``tmpc.TransformerMPC`` directly, or any function
+        θ → z), the absolute command ``u = first_input(z, θ)`` and ``state = step(state,
+        u)``. A controller with a ``reset`` method is reset first (a new episode).
+        """
         check_count(steps, "steps")
         state = np.asarray(x0, dtype=float).copy()
+        reset = getattr(controller, "reset", None)
+        if callable(reset):  # a stateful controller starts the episode afresh
+            reset()
         states, inputs, thetas, decisions, times = [state], [], [], [], []
         for _ in range(steps):
             theta = self.theta(state, reference)
             start = time.perf_counter()
-            z = np.asarray(controller(theta), dtype=float)
+            answer = controller(theta)
             times.append(time.perf_counter() - start)
-            u = self.first_input(z, theta)
+            z = self._decision(answer)
+            u = self.check_input(self.first_input(z, theta))  # as applied (limits checked)
             state = self.step(state, u)
             if not np.all(np.isfinite(state)):
                 raise InvalidParameterError(
@@ -247,6 +309,23 @@ class Robot(ABC):
             np.array(times),
             self.sampling_period,
         )
+
+    def _decision(self, answer: object) -> FloatArray:
+        """The controller's answer as the ``(n,)`` decision vector z, or a tmpc error."""
+        expected = (self.qp.n,)
+        try:
+            z = np.asarray(answer, dtype=float)
+        except (TypeError, ValueError):
+            z = None
+        if z is None or z.shape != expected:
+            got = f"shape {z.shape}" if z is not None else type(answer).__name__
+            raise InvalidParameterError(
+                f"{self.name}.simulate: the controller returned {got}, expected the QP's "
+                f"decision vector z of shape {expected}; pass the controller itself "
+                "(robot.simulate(x0, controller, steps)), not its step method, or a function "
+                "θ → z"
+            )
+        return z
 
     def sample_closed_loop(
         self, n: int, seed: int, controller: Controller, episode_steps: int = 50

@@ -314,14 +314,15 @@ class Crazyflie(Robot):
         return self.config.hover_command + np.asarray(z, dtype=float)[:4]
 
     def step(self, state: ArrayLike, u: ArrayLike) -> FloatArray:
-        """The nonlinear 13-state model over one period (RK4, ``u`` held); ``q`` renormalised."""
+        """The nonlinear 13-state model over one period (RK4, ``u`` held); ``q`` renormalised.
+
+        ``u`` is the four absolute motor commands in [0, 1] (``first_input``, or a
+        controller's ``command``); others raise :class:`InvalidParameterError`.
+        """
         s = np.asarray(state, dtype=float)
-        u = np.asarray(u, dtype=float)
-        if s.shape != (13,) or u.shape != (4,):
-            raise InvalidParameterError(
-                "crazyflie step needs a (13,) state and (4,) motor commands, "
-                f"got {s.shape} and {u.shape}"
-            )
+        if s.shape != (13,):
+            raise InvalidParameterError(f"crazyflie step needs a (13,) state, got {s.shape}")
+        u = self.check_input(u)
         cfg = self.config
         nxt = rk4(
             lambda x, v: dynamics(cfg, x, v), s, u, self.sampling_period, cfg.simulation_substeps

@@ -33,9 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from tmpc.errors import ConfigError
+from tmpc.errors import ConfigError, InvalidParameterError
 from tmpc.mpc.linear_mpc import LinearMPC
-from tmpc.robots.base import ParameterLayout, Robot, sampler_rng
+from tmpc.robots.base import ParameterLayout, Robot, Signal, sampler_rng
 
 __all__ = ["LinearRobot", "LinearRobotConfig"]
 
@@ -141,11 +141,34 @@ class LinearRobot(Robot):
         target = np.zeros(self.mpc.nx) if reference is None else np.asarray(reference, float)
         return np.concatenate([state, target])
 
+    @property
+    def nu(self) -> int:
+        """Inputs per stage (the MPC's)."""
+        return self.mpc.nu
+
+    def input_signals(self) -> tuple[Signal, ...]:
+        """The MPC's inputs, with its input box (infinite where it has none)."""
+        mpc, inf = self.mpc, np.full(self.mpc.nu, np.inf)
+        lower = -inf if mpc.input_lower is None else mpc.input_lower
+        upper = inf if mpc.input_upper is None else mpc.input_upper
+        names = mpc.input_names or tuple(f"u[{i}]" for i in range(mpc.nu))
+        return tuple(
+            Signal(name, "-", float(lo), float(hi))
+            for name, lo, hi in zip(names, lower, upper, strict=True)
+        )
+
     def first_input(self, z: ArrayLike, theta: ArrayLike) -> FloatArray:
+        """``u_0 = z[:nu]``: the MPC's inputs are absolute."""
         return np.asarray(z, dtype=float)[: self.mpc.nu].copy()
 
     def step(self, state: ArrayLike, u: ArrayLike) -> FloatArray:
-        return np.asarray(self.mpc.A @ np.asarray(state, float) + self.mpc.B @ np.asarray(u, float))
+        """``A x + B u``; ``u`` is checked against the input box (:meth:`check_input`)."""
+        x = np.asarray(state, dtype=float)
+        if x.shape != (self.mpc.nx,):
+            raise InvalidParameterError(
+                f"{self.name}: the state has shape {x.shape}, expected ({self.mpc.nx},)"
+            )
+        return np.asarray(self.mpc.A @ x + self.mpc.B @ self.check_input(u))
 
 
 def _box(low: ArrayLike | None, high: ArrayLike | None, size: int, name: str) -> tuple[

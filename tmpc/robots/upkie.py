@@ -262,7 +262,7 @@ class Upkie(Robot):
     def step(self, state: ArrayLike, u: ArrayLike) -> FloatArray:
         """The nonlinear pendulum one sampling period later (RK4, acceleration held)."""
         x = np.asarray(state, dtype=float)
-        u = np.asarray(u, dtype=float).reshape(1)
+        u = self.check_input(np.asarray(u, dtype=float).reshape(-1))  # (1,), within ±a_max
         if x.shape != (4,):
             raise InvalidParameterError(f"upkie state has shape {x.shape}, expected (4,)")
         cfg = self.config

@@ -43,7 +43,7 @@ from tmpc.qp.solution import (
     Solution,
     WarmStart,
 )
-from tmpc.solvers.base import SolverAdapter, registered
+from tmpc.solvers.base import SolverAdapter, registered, solver_name
 from tmpc.solvers.base import get_adapter as _get_registered_adapter
 
 __all__ = [
@@ -57,6 +57,7 @@ __all__ = [
     "available_solvers",
     "get_adapter",
     "solve",
+    "solver_name",
 ]
 
 #: The seven solvers of the paper, in its order.
@@ -112,7 +113,7 @@ def __getattr__(name: str) -> Any:
 
 
 def get_adapter(name: str) -> SolverAdapter:
-    """The adapter instance for ``name`` (registering every adapter first), or a clear error."""
+    """The adapter for ``name``, in any case (registering every adapter first), or a clear error."""
     _load_adapters()
     return _get_registered_adapter(name)
 
@@ -139,7 +140,8 @@ def solve(
     qp:
         The problem.
     solver:
-        One of :data:`SOLVERS` (or :data:`EXTRA_SOLVERS`).
+        One of :data:`SOLVERS` (or :data:`EXTRA_SOLVERS`), in any case
+        (:func:`solver_name`); ``Solution.solver`` holds the canonical name.
     warm_start:
         Primal/dual guess and/or initial working set; each backend uses what it
         can, and ``Solution.warm_start_used`` says whether it did.
@@ -164,6 +166,7 @@ def solve(
     """
     _load_adapters()
     adapter = get_adapter(solver)
+    solver = adapter.name  # the canonical spelling, for the messages and the Solution
     tolerances = None if tolerances is None else resolve_tolerances(tolerances)
     try:
         if warm_start is not None:

@@ -51,6 +51,7 @@ __all__ = [
     "get_adapter",
     "register",
     "registered",
+    "solver_name",
     "status_map",
     "stopwatch",
 ]
@@ -363,19 +364,29 @@ def registered() -> dict[str, type[SolverAdapter]]:
 _INSTANCES: dict[str, SolverAdapter] = {}
 
 
+def solver_name(name: str) -> str:
+    """The canonical (registry) spelling of a solver name: names are case-insensitive.
+
+    ``"DAQP"`` and ``" ProxQP "`` → ``"daqp"``, ``"proxqp"``. Every lookup goes through
+    here; a config that stores solver names keeps this spelling (so do results).
+    """
+    return name.strip().lower() if isinstance(name, str) else name
+
+
 def get_adapter(name: str) -> SolverAdapter:
-    """The adapter instance for ``name``, or a clear error."""
-    adapter = _INSTANCES.get(name)
+    """The adapter instance for ``name`` (any case), or a clear error."""
+    key = solver_name(name)
+    adapter = _INSTANCES.get(key)
     if adapter is not None:
         return adapter
-    if name not in _REGISTRY:
+    if key not in _REGISTRY:
         known = ", ".join(sorted(_REGISTRY))
         raise SolverNotAvailableError(f"unknown solver {name!r}; choose one of: {known}")
-    cls = _REGISTRY[name]
+    cls = _REGISTRY[key]
     if not cls.available():
         raise SolverNotAvailableError(
-            f"solver {name!r} needs the Python module {cls.module!r}, which is not installed: "
+            f"solver {key!r} needs the Python module {cls.module!r}, which is not installed: "
             f"{cls.install_hint}"
         )
-    adapter = _INSTANCES[name] = cls()
+    adapter = _INSTANCES[key] = cls()
     return adapter

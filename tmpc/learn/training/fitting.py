@@ -30,6 +30,7 @@ import torch
 from numpy.typing import NDArray
 from torch import nn
 
+from tmpc.config import progress_bar
 from tmpc.errors import ConfigError
 
 __all__ = ["FitResult", "TrainConfig", "fit", "make_loss", "prefit_linear", "resolve_device"]
@@ -281,8 +282,6 @@ def fit(
     """
     if config.selection == "exact" and not classification:
         raise ConfigError("selection='exact' applies to the active-set classifier only")
-    from tqdm.auto import tqdm
-
     where = resolve_device(device)
     torch.manual_seed(seed)
     torch.use_deterministic_algorithms(True, warn_only=True)
@@ -303,7 +302,7 @@ def fit(
         result = FitResult(device=str(where), best_epoch=-1)
         initial = _score(config, *_validate(model, loss, xv, yv, classification))
         best = (initial, copy.deepcopy(model.state_dict()))
-        bar = tqdm(range(config.epochs), desc=label, disable=not progress, leave=False)
+        bar = progress_bar(range(config.epochs), desc=label, quiet=not progress, leave=False)
         for epoch in bar:
             order = torch.randperm(x.shape[0], generator=generator).to(where)
             result.train_loss.append(_epoch(model, loss, optimizer, x, y, order, config.batch_size))

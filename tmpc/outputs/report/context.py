@@ -20,7 +20,7 @@ written into the report are portable (:func:`tmpc.provenance.portable_path`).
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,12 +29,26 @@ import numpy as np
 import pandas as pd
 
 from tmpc.outputs.schemas import HEADLINE_PROTOCOL, PROTOCOL_LABELS, Inputs, ordered, with_protocol
-from tmpc.provenance import portable_path
+from tmpc.provenance import package_versions, portable_path
 
-__all__ = ["ReportContext", "certified", "ms", "number", "pct", "table", "times"]
+__all__ = [
+    "SMOKE_CONFIG",
+    "SMOKE_NOTE",
+    "ReportContext",
+    "certified",
+    "ms",
+    "number",
+    "pct",
+    "table",
+    "times",
+]
 
 #: The CSVs with a ``protocol`` column.
 PROTOCOL_CSVS = ("speedups.csv", "accuracy.csv", "sweep.csv")
+#: The config of ``./reproduce.sh --smoke`` (``reproduce_time.json`` ``"mode": "smoke"``).
+SMOKE_CONFIG = "configs/smoke.yaml"
+#: What a smoke run's numbers are, beside each headline number of its report.
+SMOKE_NOTE = "smoke run: tiny datasets and models, numbers not meaningful"
 #: Protocol names in running text.
 _SHORT_NAMES = {"closed_loop": "closed loop", "iid": "i.i.d."}
 
@@ -101,11 +115,15 @@ class ReportContext:
         Folder of the figures (``tmpc figures --out``).
     out:
         Path of the report file; figures are linked relative to its folder.
+    installed:
+        Package → installed version, compared with the versions recorded in the
+        results (default: :func:`tmpc.provenance.package_versions`, read when needed).
     """
 
     inputs: Inputs
     figures: Path
     out: Path
+    installed: Mapping[str, str] | None = None
     _frames: dict[str, pd.DataFrame | None] = field(default_factory=dict, repr=False)
     _cards: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict, repr=False)
 
@@ -141,6 +159,23 @@ class ReportContext:
         found = [p for n in PROTOCOL_CSVS if (f := self.csv(n)) is not None for p in f["protocol"]]
         present = ordered(found, tuple(PROTOCOL_LABELS))
         return HEADLINE_PROTOCOL if HEADLINE_PROTOCOL in present or not present else present[0]
+
+    @property
+    def smoke(self) -> bool:
+        """Whether the results come from the smoke run (``reproduce_time.json``'s mode)."""
+        timing = self.inputs.json("reproduce_time.json") or {}
+        return timing.get("mode") == "smoke"
+
+    def smoke_mark(self) -> str:
+        """``**(smoke run: …)** `` (:data:`SMOKE_NOTE`) to lead a paragraph of headline
+        numbers on a smoke run; empty otherwise."""
+        return f"**({SMOKE_NOTE})** " if self.smoke else ""
+
+    def installed_versions(self) -> Mapping[str, str]:
+        """:attr:`installed`, or the versions installed here."""
+        if self.installed is None:
+            self.installed = package_versions()
+        return self.installed
 
     def name(self, protocol: str) -> str:
         """``protocol`` in running text: ``closed-loop``, ``i.i.d.``."""

@@ -19,7 +19,15 @@ from tmpc.outputs.report.claims import scores
 from tmpc.outputs.report.context import ReportContext, certified, number, pct, table, times
 from tmpc.outputs.schemas import ROBOTS, ordered
 
-__all__ = ["TERMS", "headline_sentences", "summary_lines", "summary_section", "terms_lines"]
+__all__ = [
+    "BASELINE",
+    "TERMS",
+    "baseline_clause",
+    "headline_sentences",
+    "summary_lines",
+    "summary_section",
+    "terms_lines",
+]
 
 #: The terms the summary table uses, defined in the order they first appear.
 TERMS: tuple[tuple[str, str], ...] = (
@@ -64,6 +72,9 @@ _DRAWN = {
 }
 #: The paper's transformer accuracy (Fig. 6), robot → %.
 TRANSFORMER = paper.ACCURACY["transformer"]
+#: The strongest baseline of ``accuracy.csv`` (closed loop only), and its name in the headline.
+BASELINE = "previous_shifted"
+BASELINE_NAME = "the previous step's active set shifted by one stage"
 
 
 def terms_lines() -> list[str]:
@@ -98,12 +109,39 @@ def _accuracy_sentence(ctx: ReportContext) -> str:
         f" the transformer predicts the exact active set of {_triple(ours)} of the test problems "
         f"({_robots(ours)}), {close} the paper's {_triple(theirs, True)}"
     )
+    text += baseline_clause(ours, scores(accuracy, BASELINE, "exact_accuracy"))
     sweep = ctx.frame("sweep.csv", ctx.headline)
     if sweep is not None:
         pipeline = sweep[sweep["method"].isin(PIPELINE_METHODS)]
         bad = int((~certified(pipeline)).sum())
-        text += f", and {bad} of its {len(pipeline)} timed answers failed the optimality check"
+        text += (
+            f"; {bad} of TransformerMPC's {len(pipeline)} timed answers failed the optimality check"
+        )
     return text + "."
+
+
+def baseline_clause(ours: dict[str, float], baseline: dict[str, float]) -> str:
+    """``, but below the previous step's active set shifted by one stage, which is right
+    on …``: the transformer's exact accuracy (``ours``) against :data:`BASELINE`'s
+    (``baseline``), robot by robot, compared as written (one decimal); empty without it."""
+    robots = [r for r in ours if r in baseline]
+    if not robots:
+        return ""
+    groups: dict[str, list[str]] = {}
+    for robot in robots:
+        mine, theirs = round(100 * ours[robot], 1), round(100 * baseline[robot], 1)
+        relation = "above" if mine > theirs else "below" if mine < theirs else "level with"
+        groups.setdefault(relation, []).append(robot)
+    values = _triple({r: baseline[r] for r in robots})
+    if robots != list(ours):
+        values += f" ({' / '.join(robots)})"
+    (first, names), *rest = groups.items()
+    if not rest:
+        joint = "but" if first == "below" else "and"
+        return f", {joint} {first} {BASELINE_NAME}, which is right on {values}"
+    text = f", {first} {BASELINE_NAME} on {' / '.join(names)}"
+    text += "".join(f" and {relation} it on {' / '.join(more)}" for relation, more in rest)
+    return text + f"; that baseline is right on {values}"
 
 
 def _empty_sentence(ctx: ReportContext) -> str:
@@ -202,9 +240,10 @@ def _step_rows(ctx: ReportContext, protocols: list[str]) -> list[list[str]]:
 
 
 def headline_sentences(ctx: ReportContext) -> list[str]:
-    """The three plain sentences: accuracy, what it means, speed."""
+    """The three plain sentences: accuracy, what it means, speed (on a smoke run, led by
+    :meth:`ReportContext.smoke_mark`)."""
     sentences = [_accuracy_sentence(ctx), _empty_sentence(ctx), _speed_sentence(ctx)]
-    return [" ".join(s for s in sentences if s), ""]
+    return [ctx.smoke_mark() + " ".join(s for s in sentences if s), ""]
 
 
 def _span(values: pd.Series | None) -> str:
@@ -273,6 +312,7 @@ def _learning_rows(ctx: ReportContext, protocols: list[str]) -> list[list[str]]:
     for model, column, claim, reference in (
         ("transformer", "exact_accuracy", "transformer exact accuracy", TRANSFORMER),
         ("all_inactive", "exact_accuracy", "always-empty predictor exact accuracy", {}),
+        (BASELINE, "exact_accuracy", "previous-step shifted active set exact accuracy", {}),
         ("transformer", "exact_accuracy_nonempty", "transformer exact accuracy, non-empty sets",
          {}),
     ):  # fmt: skip
@@ -330,7 +370,7 @@ def summary_lines(ctx: ReportContext) -> list[str]:
     return [
         *headline_sentences(ctx),
         *terms_lines(),
-        *([step, ""] if step else []),
+        *([ctx.smoke_mark() + step, ""] if step else []),
         *table(headers, rows, "l" * (len(headers) - 1)),
     ]
 
