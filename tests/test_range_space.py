@@ -19,6 +19,7 @@ from tmpc.qp.range_space import (
     Failure,
     RangeSpaceData,
     RangeSpaceKernel,
+    StepCode,
     shift_map,
 )
 from tmpc.qp.rows import RowMetadata
@@ -120,14 +121,14 @@ def test_previous_set_is_shifted_on_a_robot() -> None:
         if not np.array_equal(sets[k + 1], sets[k][shift]):
             continue
         kernel.reset()
-        assert kernel.step(run.thetas[k + 1], use_previous=True, threshold=0.5) == -1
+        assert kernel.step(run.thetas[k + 1], True, 0.5, complete=False) == StepCode.NUMERICAL
         assert kernel.solve(run.thetas[k], sets[k]) == 0
         assert (
             kernel.step(run.thetas[k + 1], use_previous=True, threshold=0.5) == Candidate.PREVIOUS
         )
         assert kernel.rounds == 0 and kernel.candidate is Candidate.PREVIOUS
         np.testing.assert_array_equal(kernel.active, sets[k][shift])
-        assert kernel.step(run.thetas[k + 1], use_previous=False, threshold=0.5) == -1
+        assert kernel.step(run.thetas[k + 1], False, 0.5, complete=False) == StepCode.NUMERICAL
         checked += 1
     assert checked >= 10
 

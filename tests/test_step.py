@@ -79,7 +79,9 @@ def test_closed_loop_steps_are_exact_and_use_the_previous_set(robot_name: str) -
     for theta, result in records:
         assert result.certificate.exact
         assert distance(result.z, optimum(robot, theta)) <= EXACT
-        assert 0 <= result.rounds <= 2
+        assert 0 <= result.rounds <= controller.kernel.max_iterations
+        assert (result.rounds == 0) == (result.candidate is not Candidate.ACTIVE_SET)
+        assert result.candidate is not Candidate.FALLBACK  # no numerical trouble here
         assert np.all(result.y[~result.active] == 0.0)
 
 
@@ -97,7 +99,8 @@ def test_transformer_only_variant_never_uses_the_previous_set(robot_name: str) -
         seen.add(result.candidate)
         assert result.candidate is not Candidate.PREVIOUS
         assert result.certificate.exact and distance(result.z, z_star) <= EXACT
-    assert Candidate.FALLBACK in seen or robot_name == "atlas"
+    # the hard steps are the active-set method's, not DAQP's
+    assert Candidate.ACTIVE_SET in seen and Candidate.FALLBACK not in seen
 
 
 def test_infeasible_theta_raises_and_forgets_the_previous_set() -> None:
@@ -134,24 +137,30 @@ def test_bad_input_raises_tmpc_errors() -> None:
         StepController(robot.qp, max_rounds=-1)
 
 
-def test_a_saturated_vertex_the_kernel_cannot_certify_is_answered_exactly() -> None:
+def test_a_saturated_vertex_is_answered_exactly_by_the_kernel_or_by_daqp() -> None:
     # A fallen Upkie: every ground-acceleration row is active (|W| = n = 50) with multipliers
-    # ~1e3, so S_WW is too ill-conditioned for the range-space form; tmpc.solvers.solve's
-    # exact vertex (an LU factorisation of the KKT system) still gives the exact optimum.
+    # ~1e3, so S_WW is ill-conditioned: the active-set method's answer needs iterative
+    # refinement to certify. With the method capped at one iteration, DAQP (warm-started
+    # from the best candidate's set) answers, made exact on its active set.
     robot = tmpc.robots.load("upkie")
     theta = np.array([7.73971574, 9.62070664, 16.58533647, 9.46553222, -0.75143345])
     reference = solve(robot.qp.instantiate(theta), "daqp")
-    controller = StepController(robot.qp, robot=robot)
-    u, candidate = controller.step(theta)
-    result = controller.last_result()
-    assert candidate is Candidate.FALLBACK and result.certificate.exact
-    np.testing.assert_allclose(result.z, reference.x, rtol=0, atol=1e-9)
-    np.testing.assert_array_equal(u, result.z[: robot.nu])
     following = theta + np.array([0.3, 0.2, 0.2, 0.2, 0.0])  # the fall goes on
-    controller.step(following)
-    np.testing.assert_allclose(
-        controller.last_result().z, solve(robot.qp.instantiate(following), "daqp").x, atol=1e-9
-    )
+    for cap, expected in ((None, Candidate.ACTIVE_SET), (1, Candidate.FALLBACK)):
+        controller = StepController(robot.qp, robot=robot)
+        if cap is not None:
+            controller.kernel.max_iterations = cap
+        u, candidate = controller.step(theta)
+        result = controller.last_result()
+        assert candidate is expected and result.certificate.exact
+        np.testing.assert_allclose(result.z, reference.x, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(u, result.z[: robot.nu])
+        controller.step(following)
+        np.testing.assert_allclose(
+            controller.last_result().z,
+            solve(robot.qp.instantiate(following), "daqp").x,
+            atol=1e-9,
+        )
 
 
 def test_returned_inputs_are_copies_of_the_first_stage() -> None:

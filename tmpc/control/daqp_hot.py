@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from tmpc.errors import ConfigError
 from tmpc.qp.parametric import ParametricQP
 from tmpc.qp.twosided import to_two_sided
-from tmpc.solvers.daqp_ import DaqpAdapter, daqp_arrays
+from tmpc.solvers.daqp_ import DaqpAdapter, daqp_arrays, working_set_sense
 
 __all__ = ["HotDaqp", "daqp_vector_map"]
 
@@ -86,22 +86,31 @@ class HotDaqp:
         self._model: Any = daqp.Model()
         self._ready = False
 
-    def solve(self, theta: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+    def solve(
+        self, theta: FloatArray, start: NDArray[np.bool_] | None = None
+    ) -> tuple[FloatArray, FloatArray] | None:
         """``(x, y)`` (one ``y >= 0`` per row) of DAQP's optimal answer at θ, or ``None``.
 
-        A hot solve that does not end optimal is retried once from a fresh setup
-        (a workspace left by an infeasible instance must not decide the next one).
+        Without ``start``, hot from the previous workspace; a hot solve that does not end
+        optimal is retried once from a fresh setup (a workspace left by an infeasible
+        instance must not decide the next one). With ``start`` (``(m,)`` rows), from a
+        fresh setup whose initial working set is ``start`` (DAQP's ``sense`` flags), never
+        from the workspace of an earlier step.
         """
         values = self._offset + self._matrix @ theta
         n, k = self.qp.n, (values.size - self.qp.n) // 2
         f, bupper, blower = values[:n], values[n : n + k], values[n + k :]
         model = self._model
+        sense = self._sense
+        if start is not None:
+            self._ready = False
+            sense = working_set_sense(self.form, self._sense, np.asarray(start, dtype=bool))
         if self._ready:
             model.update(f=f, bupper=bupper, blower=blower)
             x, _, flag, info = model.solve()
             if flag in _OPTIMAL_FLAGS:
                 return np.asarray(x, dtype=float), self.form.row_duals(np.asarray(info["lam"]))
-        self._ready = model.setup(self._P, f, self._A, bupper, blower, self._sense)[0] >= 0
+        self._ready = model.setup(self._P, f, self._A, bupper, blower, sense)[0] >= 0
         model.settings = {**model.settings, **self.settings}
         if not self._ready:
             return None

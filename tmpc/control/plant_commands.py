@@ -1,7 +1,7 @@
 """What a control loop calls on a tmpc controller: state in, absolute command out.
 
-:class:`StepController` and :class:`TransformerMPC` share these calls (the shape
-DAQP, acados and do-mpc users know, ``../shared/API-EXAMPLES.md``):
+:class:`StepController` and :class:`TransformerMPC` share these calls, in the shape
+that users of DAQP, acados and do-mpc know:
 
 * ``controller.command(θ)`` — the **absolute** input to apply, in the robot's units
   (``robot.first_input(z*, θ)``: motor commands for the Crazyflie, joint torques

@@ -5,22 +5,26 @@ robot's QP at θ, trying candidate working sets in order and **certifying each
 before it is used** (the range-space kernel, :mod:`tmpc.qp.range_space`):
 
 1. ``PREVIOUS`` — the previous step's accepted working set, shifted by one stage
-   (:func:`~tmpc.qp.range_space.shift_map`): in closed loop the active set rarely
-   changes from one step to the next (skipped after :meth:`~StepController.reset`
-   and with ``use_previous=False``);
-2. ``PREDICTED`` — the transformer's rows with probability ``>= threshold``;
-3. ``FALLBACK`` — DAQP, hot from its own previous workspace (a persistent
-   ``daqp.Model``, not re-seeded with the prediction), its answer made exact by
-   the same kernel on DAQP's active rows (or on the vertex candidates of
+   (:func:`~tmpc.qp.range_space.shift_map`), solved as it is: in closed loop the active
+   set rarely changes from one step to the next (skipped after
+   :meth:`~StepController.reset` and with ``use_previous=False``);
+2. ``PREDICTED`` — the transformer's rows with probability ``>= threshold``, solved as
+   they are;
+3. ``ACTIVE_SET`` — the dual active-set method (:mod:`tmpc.qp.dual_active_set`) on the
+   range-space data, warm-started from the prediction (or the shifted previous set, or
+   no row): it always finishes, with the exact optimum or a Farkas ray that proves the
+   QP at θ infeasible (:class:`~tmpc.errors.InfeasibleProblemError`, with the evidence);
+4. ``FALLBACK`` — only for numerical trouble (an ill-conditioned ``S_WW``, the
+   iteration cap): DAQP from a fresh setup warm-started from the best candidate's
+   working set (``sense``), never from a stale workspace, its answer made exact by the
+   same kernel on DAQP's active rows (or on the vertex candidates of
    :func:`tmpc.qp.polish.vertex_candidates`, as :func:`tmpc.solvers.solve` does).
 
-Candidates 1 and 2, with up to two repair rounds each, run in **one compiled call**
-(``tmpc.qp._kernels.RangeSpace.step``), which also runs the deployed forward of
-Π^c (``tmpc.learn._forward``) when the previous set fails: no Python object is
-created on that path but the returned ``u0`` (a copy) and the call's integer.
-Batch 1, one thread. Every returned answer holds at the ``exact`` certificate
-profile; an infeasible θ raises :class:`~tmpc.errors.InfeasibleProblemError`
-(from DAQP), and a step no candidate certifies raises
+Candidates 1 to 3 run in **one compiled call** (``tmpc.qp._kernels.RangeSpace.step``),
+which also runs the deployed forward of Π^c (``tmpc.learn._forward``) when the
+previous set fails: no Python object is created on that path but the returned ``u0``
+(a copy) and the call's integer. Batch 1, one thread. Every returned answer holds at
+the ``exact`` certificate profile; a step nothing certifies raises
 :class:`~tmpc.errors.SolverFailedError`.
 
 **What to apply.** :meth:`~StepController.step` returns the QP's first-stage inputs
@@ -53,13 +57,16 @@ from tmpc.control.types import WORKING_SET_THRESHOLD
 from tmpc.errors import ConfigError, InfeasibleProblemError, SolverFailedError
 from tmpc.learn.predictor import Predictor
 from tmpc.qp.certificate import Certificate
+from tmpc.qp.dual_active_set import farkas_evidence
 from tmpc.qp.parametric import ParametricQP
 from tmpc.qp.polish import vertex_candidates
 from tmpc.qp.range_space import (
     MAX_REPAIR_ROUNDS,
     Candidate,
+    Failure,
     RangeSpaceData,
     RangeSpaceKernel,
+    StepCode,
 )
 from tmpc.solvers import solve as solve_qp
 
@@ -127,7 +134,8 @@ class StepController(PlantCommands):
     threshold:
         Probability from which a row is in the predicted working set.
     max_rounds:
-        Repair rounds per candidate.
+        Repair rounds of the fallback's kernel solves on DAQP's sets (the candidates
+        themselves are solved as they are, then the active-set method takes over).
     backend:
         The kernel's backend: ``"auto"``, ``"compiled"`` or ``"numpy"``.
     daqp_settings:
@@ -170,6 +178,9 @@ class StepController(PlantCommands):
         self.nu = int(nu)
         self._u = self.kernel.z[: self.nu]
         self._native_step = self.kernel.native.step
+        #: The kernel finishes the step itself (the active-set method) unless Π^c runs in
+        #: Python, which then comes first.
+        self._complete = self._python_predict is None
         self.daqp_settings = dict(daqp_settings or {})
         self._daqp = HotDaqp(qp, self.daqp_settings)
         self._answered = False
@@ -231,14 +242,14 @@ class StepController(PlantCommands):
         optimum at θ (a deviation for Crazyflie and Atlas: apply :meth:`command`), and
         which candidate gave it (the full answer: :meth:`last_result`)."""
         try:
-            found = self._native_step(theta, self.use_previous, self.threshold)
+            found = self._native_step(theta, self.use_previous, self.threshold, self._complete)
         except (ValueError, TypeError) as error:
             self._answered = False
             raise self.kernel._input_error(theta, None, error) from None
         if self._exact_answer is not None:
             self._exact_answer = None
         if found < 0:
-            found = self._slow_path(theta)
+            found = self._slow_path(theta, found)
         self._answered = True
         if self._exact_answer is not None:
             return self._exact_answer.u.copy(), _CANDIDATES[found]
@@ -278,14 +289,22 @@ class StepController(PlantCommands):
         self.step(theta)
         return self._exact_answer.z if self._exact_answer is not None else self.kernel.z
 
-    def _slow_path(self, theta: ArrayLike) -> int:
-        """The Python predictor (when not compiled into the step), then DAQP: the candidate."""
-        if self._python_predict is not None:
-            probabilities, _ = self._python_predict(theta)
-            if self.kernel.solve_probabilities(theta, probabilities, self.threshold, 1) >= 0:
-                return int(Candidate.PREDICTED)
+    def _slow_path(self, theta: ArrayLike, code: int) -> int:
+        """After the kernel's step gave no answer (``code``, a :class:`StepCode`): the
+        Python predictor's set and the active-set method (when Π^c is not compiled into
+        the step), the infeasibility proof, or DAQP from the best candidate: the candidate."""
         try:
-            return self._fallback(theta)
+            start = self._start_set()
+            if self._python_predict is not None and code == StepCode.NUMERICAL:
+                probabilities, _ = self._python_predict(theta)
+                start = np.asarray(probabilities) >= self.threshold
+                found = self.kernel.solve_complete(theta, start, Candidate.PREDICTED)
+                if found >= 0:
+                    return int(self.kernel.candidate)
+                code = StepCode.INFEASIBLE if found == Failure.INFEASIBLE else code
+            if code == StepCode.INFEASIBLE:
+                self._raise_proven_infeasible(theta)
+            return self._fallback(theta, start)
         except InfeasibleProblemError as error:
             self.kernel.reset()  # no certified answer: the next step starts afresh
             self._answered = False
@@ -300,10 +319,30 @@ class StepController(PlantCommands):
             self._answered = False
             raise
 
-    def _fallback(self, theta: ArrayLike) -> int:
-        """DAQP hot from its previous workspace, made exact on its active rows (then, like
+    def _raise_proven_infeasible(self, theta: ArrayLike) -> None:
+        """Raise :class:`InfeasibleProblemError` when the kernel's Farkas ray proves the QP
+        at θ infeasible on the built QP; return (DAQP decides) when it does not."""
+        qp = self.qp.instantiate(theta)
+        reach = 1e6 * (1.0 + float(np.abs(self.kernel.data.z0).sum()) + float(np.abs(qp.h).max()))
+        evidence = farkas_evidence(qp.G, qp.h, self.kernel.ray, reach)
+        if evidence is not None:
+            raise InfeasibleProblemError(f"{self.qp.name}: the QP at θ is infeasible: {evidence}.")
+
+    def _start_set(self) -> NDArray[np.bool_] | None:
+        """The best candidate's working set for DAQP: the prediction made in the kernel,
+        else the shifted previous set, else ``None`` (DAQP's own cold start)."""
+        kernel = self.kernel
+        if self.predictor is not None and self._python_predict is None:
+            return kernel.probabilities >= self.threshold
+        if self.use_previous and kernel.has_previous:
+            return kernel.active[kernel.data.shift]
+        return None
+
+    def _fallback(self, theta: ArrayLike, start: NDArray[np.bool_] | None) -> int:
+        """DAQP from a fresh setup warm-started from the best candidate's working set (not
+        a stale workspace), made exact on its active rows (then, like
         :func:`tmpc.solvers.solve`, on the vertex candidates of its answer)."""
-        answer = self._daqp.solve(np.asarray(theta, dtype=float))
+        answer = self._daqp.solve(np.asarray(theta, dtype=float), start)
         qp = None
         if answer is None:  # not optimal: the adapter's cold solve says why, or answers
             qp = self.qp.instantiate(theta)

@@ -48,6 +48,7 @@ from tmpc.qp.range_space_data import (
     Candidate,
     Failure,
     RangeSpaceData,
+    StepCode,
     shift_map,
 )
 
@@ -58,6 +59,7 @@ __all__ = [
     "Failure",
     "RangeSpaceData",
     "RangeSpaceKernel",
+    "StepCode",
     "shift_map",
 ]
 
@@ -125,6 +127,8 @@ class RangeSpaceKernel:
         self.slack: FloatArray = _read_only(native.slack)
         self.active: NDArray[np.bool_] = _read_only(native.active)
         self.probabilities: FloatArray = _read_only(native.probabilities)
+        #: The Farkas ray of the last ``INFEASIBLE`` outcome (r ≥ 0, Gᵀr = 0, hᵀr < 0).
+        self.ray: FloatArray = _read_only(native.ray)
         self._values: FloatArray = native.values
 
     def solve(
@@ -147,11 +151,28 @@ class RangeSpaceKernel:
         except (ValueError, TypeError) as error:
             raise self._input_error(theta, probabilities, error) from None
 
-    def step(self, theta: ArrayLike, use_previous: bool, threshold: float) -> int:
-        """The previous set shifted (when kept and ``use_previous``), then the forward's
-        prediction (when :meth:`set_forward` gave one): the :class:`Candidate` or ``-1``."""
+    def solve_complete(
+        self, theta: ArrayLike, working: ArrayLike, candidate: int = Candidate.ACTIVE_SET
+    ) -> int:
+        """The dual active-set method (:mod:`tmpc.qp.dual_active_set`) from the rows
+        ``working``, its answer certified: the iterations (``>= 0``) or a :class:`Failure`
+        (``INFEASIBLE``: :attr:`ray` is the Farkas ray). The answer's :attr:`candidate` is
+        ``candidate`` when ``working`` was right, else ``ACTIVE_SET``."""
         try:
-            return int(self.native.step(theta, use_previous, threshold))
+            return int(self.native.solve_complete(theta, working, int(candidate)))
+        except (ValueError, TypeError) as error:
+            raise self._input_error(theta, working, error) from None
+
+    def step(
+        self, theta: ArrayLike, use_previous: bool, threshold: float, complete: bool = True
+    ) -> int:
+        """The previous set shifted (when kept and ``use_previous``), then the forward's
+        prediction (when :meth:`set_forward` gave one), each solved and certified as it
+        is; then the dual active-set method from the prediction (or the shifted previous
+        set, or no row) unless ``complete`` is false: the :class:`Candidate`, or a
+        :class:`StepCode`."""
+        try:
+            return int(self.native.step(theta, use_previous, threshold, complete))
         except (ValueError, TypeError) as error:
             raise self._input_error(theta, None, error) from None
 
@@ -171,8 +192,20 @@ class RangeSpaceKernel:
 
     @property
     def rounds(self) -> int:
-        """Repair rounds of the last accepted answer."""
+        """Repair rounds, or active-set iterations (rows added or dropped), of the last
+        accepted answer."""
         return int(self.native.rounds)
+
+    @property
+    def max_iterations(self) -> int:
+        """The active-set method's iteration cap (``4 (m + n) + 100`` by default)."""
+        return int(self.native.max_iterations)
+
+    @max_iterations.setter
+    def max_iterations(self, value: int) -> None:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise InvalidProblemError(f"max_iterations must be an integer >= 1, got {value!r}")
+        self.native.max_iterations = value
 
     @property
     def has_previous(self) -> bool:

@@ -28,6 +28,7 @@ __all__ = [
     "Candidate",
     "Failure",
     "RangeSpaceData",
+    "StepCode",
     "shift_map",
     "stage_shift",
 ]
@@ -54,6 +55,9 @@ class Candidate(IntEnum):
     PREDICTED = 1
     #: A fallback solver's active set (the controller's DAQP), made exact here.
     FALLBACK = 2
+    #: The dual active-set method (:mod:`tmpc.qp.dual_active_set`), warm-started from the
+    #: predicted set (or the shifted previous set, or none) when neither was right.
+    ACTIVE_SET = 3
 
 
 class Failure(IntEnum):
@@ -67,6 +71,21 @@ class Failure(IntEnum):
     TOO_MANY = -3
     #: Not certified, and no row to drop or add (a numerical failure).
     STUCK = -4
+    #: The dual active-set method found a Farkas ray: the QP at θ is infeasible.
+    INFEASIBLE = -5
+    #: The dual active-set method reached its iteration cap.
+    ITERATION_CAP = -6
+    #: The dual active-set method could not take a step (rounding, a failed factor).
+    NUMERICAL = -7
+
+
+class StepCode(IntEnum):
+    """What the kernel's ``step`` returns when no candidate answered (``< 0``)."""
+
+    #: Numerical trouble (ill-conditioned ``S_WW``, the iteration cap): use a solver.
+    NUMERICAL = -1
+    #: The active-set method's Farkas ray says the QP at θ is infeasible (``kernel.ray``).
+    INFEASIBLE = -2
 
 
 def shift_map(rows: RowMetadata) -> IntArray:

@@ -17,7 +17,10 @@
 #include <type_traits>
 #include <vector>
 
+#include "dual_active_set.hpp"
+
 namespace py = pybind11;
+using tmpc_active_set::kInfeasible;
 
 namespace {
 
@@ -32,7 +35,8 @@ using Vec = std::vector<double>;
 #define TMPC_CLONES
 #endif
 
-constexpr int kPrevious = 0, kPredicted = 1;
+constexpr int kPrevious = 0, kPredicted = 1, kActiveSet = 3;
+constexpr int kStepNumerical = -1, kStepInfeasible = -2;  // step()'s codes without an answer
 constexpr int kDependent = -1, kUncertified = -2, kTooMany = -3, kStuck = -4;
 
 // What tmpc.learn._forward exports in its "tmpc.forward_entry" capsule (Forward.entry()).
@@ -216,6 +220,25 @@ class RangeSpace {
         tol_dual_ = tolerances[1].cast<double>();
         tol_gap_ = tolerances[2].cast<double>();
         tol_relative_ = tolerances[3].cast<double>();
+        // s_u(θ) = h(θ) - G z_u(θ) = (h0 - G z0) + (H - G Z) θ, for the active-set method
+        {
+            Vec hmap = copy_of(arrays, "h_theta", m * d), zmap = copy_of(arrays, "z_theta", n * d);
+            Vec smap(static_cast<size_t>(m) * d);
+            s0_.assign(m, 0.0);
+            for (int i = 0; i < m_; ++i) {
+                const double* Gi = G_.data() + static_cast<size_t>(i) * n_;
+                s0_[i] = h0_[i] - dot(Gi, z0_.data(), n_);
+                for (int j = 0; j < d_; ++j) {
+                    double sum = hmap[static_cast<size_t>(i) * d_ + j];
+                    for (int c = 0; c < n_; ++c) sum -= Gi[c] * zmap[static_cast<size_t>(c) * d_ + j];
+                    smap[static_cast<size_t>(i) * d_ + j] = sum;
+                }
+            }
+            smap_.assign(smap.data(), m_, d_, max_density);
+        }
+        su_.assign(m, 0.0), ray_.assign(m, 0.0);
+        dual_.init(S_.data(), m_, n_, pivot_);
+        max_iterations_ = 4 * (m_ + n_) + 100;
         zu_.assign(n, 0.0), q_.assign(n, 0.0), z_.assign(n, 0.0), Px_.assign(n, 0.0);
         Gty_.assign(n, 0.0), lam_.assign(n, 0.0);
         h_.assign(m, 0.0), Gx_.assign(m, 0.0), y_.assign(m, 0.0), slack_.assign(m, 0.0);
@@ -240,20 +263,38 @@ class RangeSpace {
         return attempt(candidate);
     }
 
-    // The previous accepted set shifted, then the forward's prediction: the candidate, or -1.
-    int step(const Array& theta, bool use_previous, double threshold) {
+    // The dual active-set method from the rows `mask`: the iterations, or a failure code
+    // (kInfeasible: the ray view holds the Farkas ray).
+    int solve_complete(const Array& theta, const Mask& mask, int candidate) {
         prepare(theta);
-        if (use_previous && has_previous_) {
+        check_rows("working set", mask.size(), mask.ndim());
+        for (int i = 0; i < m_; ++i) working_[i] = mask.data()[i];
+        return complete(candidate);
+    }
+
+    // The previous accepted set shifted, then the forward's prediction, each solved and
+    // certified as it is; then (with `complete`) the dual active-set method from the
+    // prediction (or the shifted previous set, or none): the candidate, kStepInfeasible or
+    // kStepNumerical (without `complete`: -1 when neither candidate was right).
+    int step(const Array& theta, bool use_previous, double threshold, bool complete_it) {
+        prepare(theta);
+        const bool previous = use_previous && has_previous_;
+        if (previous) {
             for (int i = 0; i < m_; ++i) working_[i] = active_[shift_[i]];
-            if (attempt(kPrevious) >= 0) return kPrevious;
+            if (attempt(kPrevious, 0) >= 0) return kPrevious;
         }
         if (forward_ != nullptr) {
             if (!forward_->run(forward_->self, theta.data(), probs_.data()))
                 throw py::value_error("the deployed forward rejected θ");
             for (int i = 0; i < m_; ++i) working_[i] = probs_[i] >= threshold;
-            if (attempt(kPredicted) >= 0) return kPredicted;
-        }
-        return -1;
+            if (attempt(kPredicted, 0) >= 0) return kPredicted;
+        } else if (!previous) {
+            std::fill(working_.begin(), working_.end(), 0);
+        }  // else working_ still holds the shifted previous set
+        if (!complete_it) return kStepNumerical;
+        const int code = complete(kActiveSet);
+        if (code >= 0) return candidate_;
+        return code == kInfeasible ? kStepInfeasible : kStepNumerical;
     }
 
     void set_forward(py::object forward) {
@@ -277,9 +318,9 @@ class RangeSpace {
     void reset() { has_previous_ = false; }
 
     int n_, m_, d_;
-    Vec z_, y_, slack_, probs_, values_;
+    Vec z_, y_, slack_, probs_, values_, ray_;
     std::vector<std::uint8_t> active_;
-    int candidate_ = -1, rounds_ = 0, failure_ = 0;
+    int candidate_ = -1, rounds_ = 0, failure_ = 0, max_iterations_ = 0;
     bool has_previous_ = false;
 
   private:
@@ -296,6 +337,7 @@ class RangeSpace {
         const double* th = theta.data();
         for (int j = 0; j < d_; ++j)
             if (!std::isfinite(th[j])) throw py::value_error("θ has NaN or infinite entries");
+        theta_ = th;
         zmap_.apply(z0_.data(), th, zu_.data());
         qmap_.apply(q0_.data(), th, q_.data());
         hmap_.apply(h0_.data(), th, h_.data());
@@ -305,19 +347,77 @@ class RangeSpace {
                                   "check the units and scaling of θ");
     }
 
-    // Solve on working_, certify, repair: the rounds used, or a failure code.
-    int attempt(int candidate) {
+    // Solve on working_, certify, repair (at most `max_rounds`, the kernel's own by
+    // default): the rounds used, or a failure code.
+    int attempt(int candidate, int max_rounds = -1) {
+        const int rounds = max_rounds < 0 ? max_rounds_ : max_rounds;
         for (int round = 0;; ++round) {
             const int solved = solve_working();
             if (solved < 0) return failure_ = solved;
             if (certify()) {
-                std::copy(working_.begin(), working_.end(), active_.begin());
-                has_previous_ = true;
-                candidate_ = candidate;
+                accept(candidate);
                 return rounds_ = round;
             }
-            if (round == max_rounds_) return failure_ = kUncertified;
+            if (round == rounds) return failure_ = kUncertified;
             if (!repair()) return failure_ = kStuck;
+        }
+    }
+
+    void accept(int candidate) {
+        std::copy(working_.begin(), working_.end(), active_.begin());
+        has_previous_ = true;
+        candidate_ = candidate;
+    }
+
+    // The dual active-set method (dual_active_set.hpp) from working_, its answer certified;
+    // a second pass from the set it ended on (fresh factor and slacks) when rounding in the
+    // incremental slacks left the certificate short. rounds_: the iterations; the answer is
+    // labelled `candidate` when the start was right (no iteration), else kActiveSet.
+    int complete(int candidate) {
+        smap_.apply(s0_.data(), theta_, su_.data());
+        const double tolerance = 0.1 * tol_primal_;
+        int total = 0;
+        for (int pass = 0; pass < 2; ++pass) {
+            const int code = dual_.run(su_.data(), working_.data(), tolerance, max_iterations_);
+            if (code == kInfeasible) std::copy(dual_.ray_.begin(), dual_.ray_.end(), ray_.begin());
+            if (code < 0) return failure_ = code;
+            total += code;
+            std::fill(working_.begin(), working_.end(), 0);
+            std::copy(zu_.begin(), zu_.end(), z_.begin());
+            std::fill(y_.begin(), y_.end(), 0.0);
+            k_ = dual_.k_;
+            for (int a = 0; a < k_; ++a) {
+                const int i = dual_.index_[a];
+                const double lam = dual_.lam_[a];
+                index_[a] = i;
+                working_[i] = 1;
+                y_[i] = lam;
+                axpy(-lam, gain_.data() + static_cast<size_t>(i) * n_, z_.data(), n_);
+            }
+            for (int refinement = 0; refinement <= 2; ++refinement) {
+                if (certify()) {
+                    accept(total == 0 ? candidate : kActiveSet);
+                    return rounds_ = total;
+                }
+                refine();
+            }
+        }
+        return failure_ = kUncertified;
+    }
+
+    // One step of iterative refinement of λ_W on an ill-conditioned S_WW: with the
+    // residual e = h_W - G_W z of the rows held at equality, λ_W -= S_WW⁻¹ e and
+    // z += M_W S_WW⁻¹ e (z stays z_u - M_W λ_W, so stationarity holds as before).
+    void refine() {
+        for (int a = 0; a < k_; ++a) {
+            const int i = index_[a];
+            lam_[a] = dot(G_.data() + static_cast<size_t>(i) * n_, z_.data(), n_) - h_[i];
+        }
+        dual_.solve_in_place(lam_.data());  // δ = S_WW⁻¹ (G_W z - h_W)
+        for (int a = 0; a < k_; ++a) {
+            const int i = index_[a];
+            y_[i] += lam_[a];
+            axpy(-lam_[a], gain_.data() + static_cast<size_t>(i) * n_, z_.data(), n_);
         }
     }
 
@@ -421,8 +521,10 @@ class RangeSpace {
     int max_rounds_, k_ = 0;
     double tol_primal_ = 0, tol_dual_ = 0, tol_gap_ = 0, tol_relative_ = 0;
     double bound_primal_ = 0, bound_sign_ = 0;
-    Vec P_, G_, gain_, S_, q0_, h0_, z0_;
-    ColumnMap qmap_, hmap_, zmap_, Gmap_;
+    Vec P_, G_, gain_, S_, q0_, h0_, z0_, s0_, su_;
+    ColumnMap qmap_, hmap_, zmap_, Gmap_, smap_;
+    tmpc_active_set::DualActiveSet dual_;
+    const double* theta_ = nullptr;
     std::vector<int> shift_, index_;
     Vec zu_, q_, h_, Gx_, Px_, Gty_, lam_, chol_;
     std::vector<std::uint8_t> working_;
@@ -452,8 +554,10 @@ void register_range_space(py::module_& module) {
              py::arg("candidate"))
         .def("solve_probabilities", &RangeSpace::solve_probabilities, py::arg("theta"),
              py::arg("probabilities"), py::arg("threshold"), py::arg("candidate"))
+        .def("solve_complete", &RangeSpace::solve_complete, py::arg("theta"), py::arg("mask"),
+             py::arg("candidate"))
         .def("step", &RangeSpace::step, py::arg("theta"), py::arg("use_previous"),
-             py::arg("threshold"))
+             py::arg("threshold"), py::arg("complete") = true)
         .def("set_forward", &RangeSpace::set_forward, py::arg("forward"))
         .def("reset", &RangeSpace::reset)
         .def_property_readonly("z", [](py::object s) { return view(s, &RangeSpace::z_, 'n'); })
@@ -462,6 +566,8 @@ void register_range_space(py::module_& module) {
                                [](py::object s) { return view(s, &RangeSpace::slack_, 'm'); })
         .def_property_readonly("probabilities",
                                [](py::object s) { return view(s, &RangeSpace::probs_, 'm'); })
+        .def_property_readonly("ray",
+                               [](py::object s) { return view(s, &RangeSpace::ray_, 'm'); })
         .def_property_readonly("values",
                                [](py::object s) { return view(s, &RangeSpace::values_, 'v'); })
         .def_property_readonly("active",
@@ -469,5 +575,6 @@ void register_range_space(py::module_& module) {
         .def_readonly("candidate", &RangeSpace::candidate_)
         .def_readonly("rounds", &RangeSpace::rounds_)
         .def_readonly("failure", &RangeSpace::failure_)
+        .def_readwrite("max_iterations", &RangeSpace::max_iterations_)
         .def_readonly("has_previous", &RangeSpace::has_previous_);
 }

@@ -17,8 +17,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from tmpc.qp.certificate import Certificate, _residuals_numpy, certificate_from_residuals
+from tmpc.qp.dual_active_set import dual_active_set
 from tmpc.qp.program import QP
-from tmpc.qp.range_space_data import PIVOT_TOLERANCE, Candidate, Failure, RangeSpaceData
+from tmpc.qp.range_space_data import (
+    PIVOT_TOLERANCE,
+    Candidate,
+    Failure,
+    RangeSpaceData,
+    StepCode,
+)
 
 __all__ = ["RangeSpaceReference"]
 
@@ -26,6 +33,7 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 _PREVIOUS, _PREDICTED = int(Candidate.PREVIOUS), int(Candidate.PREDICTED)
+_ACTIVE_SET = int(Candidate.ACTIVE_SET)
 _DEPENDENT, _UNCERTIFIED = int(Failure.DEPENDENT), int(Failure.UNCERTIFIED)
 _TOO_MANY, _STUCK = int(Failure.TOO_MANY), int(Failure.STUCK)
 
@@ -45,7 +53,8 @@ class RangeSpaceReference:
         self.data, self.max_rounds, self.pivot = data, max_rounds, PIVOT_TOLERANCE
         n, m = data.n, data.m
         self.z, self.y, self.slack = np.zeros(n), np.zeros(m), np.zeros(m)
-        self.probabilities, self.values = np.zeros(m), np.zeros(14)
+        self.probabilities, self.values, self.ray = np.zeros(m), np.zeros(14), np.zeros(m)
+        self.max_iterations = 4 * (m + n) + 100
         self.active = np.zeros(m, dtype=bool)
         self.candidate, self.rounds, self.failure = -1, 0, 0
         self.has_previous = False
@@ -65,17 +74,33 @@ class RangeSpaceReference:
         self._prepare(theta)
         return self._attempt(self._rows(probabilities, float) >= threshold, candidate)
 
-    def step(self, theta: ArrayLike, use_previous: bool, threshold: float) -> int:
-        """The shifted previous set, then the forward's prediction: the candidate or -1."""
+    def solve_complete(self, theta: ArrayLike, mask: ArrayLike, candidate: int) -> int:
+        """The dual active-set method from the rows ``mask``: iterations or a failure code."""
+        self._prepare(theta)
+        return self._complete(self._rows(mask, bool), candidate)
+
+    def step(
+        self, theta: ArrayLike, use_previous: bool, threshold: float, complete: bool = True
+    ) -> int:
+        """The shifted previous set, then the forward's prediction, each as it is; then
+        (``complete``) the active-set method from the prediction (or the shifted set): the
+        candidate or a :class:`StepCode`."""
         theta = self._prepare(theta)
-        shifted = self.active[self.data.shift]
-        if use_previous and self.has_previous and self._attempt(shifted, _PREVIOUS) >= 0:
+        previous = use_previous and self.has_previous
+        start = self.active[self.data.shift] if previous else np.zeros(self.data.m, dtype=bool)
+        if previous and self._attempt(start, _PREVIOUS, 0) >= 0:
             return _PREVIOUS
         if self._forward is not None:
             self.probabilities[:] = self._forward(theta)
-            if self._attempt(self.probabilities >= threshold, _PREDICTED) >= 0:
+            start = self.probabilities >= threshold
+            if self._attempt(start, _PREDICTED, 0) >= 0:
                 return _PREDICTED
-        return -1
+        if not complete:
+            return int(StepCode.NUMERICAL)
+        code = self._complete(start, _ACTIVE_SET)
+        if code >= 0:
+            return self.candidate
+        return int(StepCode.INFEASIBLE if code == Failure.INFEASIBLE else StepCode.NUMERICAL)
 
     def set_forward(self, forward: Callable[[FloatArray], FloatArray] | None) -> None:
         """The predictor :meth:`step` runs: θ ↦ ``(m,)`` probabilities."""
@@ -110,10 +135,12 @@ class RangeSpaceReference:
         self._qp = QP.trusted(family.P, q, family.G, h, None, None, family.rows)
         return array
 
-    def _attempt(self, working: BoolArray, candidate: int) -> int:
-        """Solve on ``working``, certify, repair: the rounds used, or a failure code."""
+    def _attempt(self, working: BoolArray, candidate: int, max_rounds: int = -1) -> int:
+        """Solve on ``working``, certify, repair (``max_rounds``, the kernel's own by
+        default): the rounds used, or a failure code."""
         working = working.copy()
-        for round_ in range(self.max_rounds + 1):
+        rounds = self.max_rounds if max_rounds < 0 else max_rounds
+        for round_ in range(rounds + 1):
             solved = self._solve(working)
             if solved is None:
                 self.failure = _TOO_MANY if working.sum() > self.data.n else _DEPENDENT
@@ -125,7 +152,7 @@ class RangeSpaceReference:
                 self.active[:] = working
                 self.has_previous, self.candidate, self.rounds = True, candidate, round_
                 return round_
-            if round_ == self.max_rounds:
+            if round_ == rounds:
                 self.failure = _UNCERTIFIED
                 return self.failure
             bounds = certificate.bounds
@@ -136,6 +163,41 @@ class RangeSpaceReference:
                 return self.failure
             working = (working & ~drop) | add
         raise AssertionError("unreachable")  # pragma: no cover
+
+    def _complete(self, start: BoolArray, candidate: int) -> int:
+        """The dual active-set method from ``start``, its answer certified (two passes, as
+        the compiled kernel): the iterations, or a failure code."""
+        data, qp = self.data, self._qp
+        assert qp is not None
+        su = qp.h - qp.G @ self._zu
+        total = 0
+        for _ in range(2):
+            answer = dual_active_set(
+                data.S, su, start, data.n, tolerance=0.1 * data.tolerances.primal,
+                pivot=self.pivot, max_iterations=self.max_iterations,
+            )  # fmt: skip
+            if answer.code < 0:
+                self.ray[:] = answer.ray
+                self.failure = answer.code
+                return self.failure
+            total += answer.code
+            rows = np.flatnonzero(answer.working)
+            y = answer.multipliers * answer.working
+            z = self._zu - data.gain.T @ y
+            for _ in range(3):  # certify; else refine λ_W on S_WW (as the compiled kernel)
+                certificate = self._certify(z, y)
+                if certificate.optimal:
+                    self.z[:], self.y[:], self.slack[:] = z, y, certificate.slack
+                    self.active[:] = answer.working
+                    self.has_previous, self.rounds = True, total
+                    self.candidate = candidate if total == 0 else _ACTIVE_SET
+                    return total
+                step = np.linalg.solve(data.S[np.ix_(rows, rows)], qp.G[rows] @ z - qp.h[rows])
+                y[rows] += step
+                z = z - data.gain[rows].T @ step
+            start = answer.working
+        self.failure = _UNCERTIFIED
+        return self.failure
 
     def _solve(self, working: BoolArray) -> tuple[FloatArray, FloatArray] | None:
         """``(z, y)`` on ``working`` by the range-space equations, or ``None`` (dependent)."""

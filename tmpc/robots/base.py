@@ -193,13 +193,18 @@ class Robot(ABC):
     def check_input(self, u: ArrayLike) -> FloatArray:
         """``u`` as the ``(nu,)`` float input :meth:`step` applies, or a tmpc error.
 
-        Raises :class:`InvalidParameterError` for a wrong size, NaN/inf entries or an
+        A robot whose :meth:`input_signals` are not documented gets only the NaN/inf
+        check. Raises :class:`InvalidParameterError` for a wrong size, NaN/inf entries or an
         entry beyond a limit of :meth:`input_signals` by more than
         :data:`INPUT_LIMIT_TOLERANCE`; an entry within that tolerance is clipped to
         the limit.
         """
         signals = self.input_signals()
         values = np.asarray(u, dtype=float)
+        if not signals:  # a robot that documents no inputs: only finiteness is checked
+            if not np.all(np.isfinite(values)):
+                raise InvalidParameterError(f"{self.name}: the input {values} has NaN/inf entries")
+            return values
         if values.shape != (len(signals),):
             raise InvalidParameterError(
                 f"{self.name}: the input has shape {values.shape}, expected ({len(signals)},) "
