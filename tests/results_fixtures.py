@@ -245,7 +245,8 @@ def step_frame() -> pd.DataFrame:
     """``step.csv`` of ``tmpc bench step``: every robot × stream × segment × method."""
     methods = ("daqp_lean_hot", "daqp_lean_cold", "daqp_hot", "qpoases_hot", "tinympc",
                "tmpc_step", "tmpc_step_transformer_only")  # fmt: skip
-    streams = [("closed_loop", "all"), ("iid", "all"), ("closed_loop_switch", "all"),
+    streams = [("closed_loop", "all"), ("closed_loop", "hard"), ("iid", "all"),
+               ("closed_loop_switch", "all"),
                ("closed_loop_switch", "switch"), ("closed_loop_switch", "track")]  # fmt: skip
     rows = []
     for r, robot in enumerate(ROBOTS):

@@ -226,6 +226,26 @@ def test_step_section_compares_tmpc_step_with_daqp_lean_hot(folders: Path, repor
     assert "lower median in 6 of 6 robot × protocol pairs" in step
 
 
+def test_step_section_compares_the_hard_and_switch_steps_apart(
+    folders: Path, tmp_path: Path
+) -> None:
+    from results_fixtures import step_frame as segmented_step_frame
+
+    results = tmp_path / "results"
+    results.mkdir()
+    for path in (folders / "results").glob("*.csv"):
+        (results / path.name).write_bytes(path.read_bytes())
+    segmented_step_frame().to_csv(results / "step.csv", index=False)
+    step = section(_build(folders, results), "### One MPC step")
+    hard = next(line for line in step.splitlines() if "(segment `hard`)" in line)
+    assert hard.startswith("On the steps whose optimal active set is not the previous step's")
+    # fixture: tmpc_step 4 (1 + r) µs, daqp_lean_hot 20 (1 + r) µs on every segment
+    assert f"upkie closed-loop {times(5.0)}" in hard and "(at least as fast in 3 of 3)" in hard
+    switch = next(line for line in step.splitlines() if "(segment `switch`)" in line)
+    assert "crazyflie" in switch and "atlas" not in switch  # Atlas has no reference
+    assert "| hard |" in step  # the table names each row's segment
+
+
 def test_optional_sections_appear_only_with_their_csv(
     folders: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

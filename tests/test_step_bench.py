@@ -27,6 +27,7 @@ from tmpc.experiments.lean_baselines import (
 )
 from tmpc.experiments.step_bench import Method, StepSettings, summarise, time_stream
 from tmpc.experiments.streams import Stream, dataset_stream, switch_stream
+from tmpc.qp.range_space_data import shift_map
 from tmpc.solvers import solve
 
 
@@ -177,12 +178,15 @@ def test_run_step_writes_the_table_and_its_run_file(tmp_path: Path, monkeypatch)
     table = step_bench.run_step(settings)
     written = pd.read_csv(tmp_path / "results" / "step.csv")
     assert list(written.columns[: len(step_bench.COLUMNS)]) == list(step_bench.COLUMNS)
-    keys = zip(written["protocol"], written["segment"], written["method"], strict=True)
-    assert list(keys)[:4] == [
+    keys = list(zip(written["protocol"], written["segment"], written["method"], strict=True))
+    assert keys[:4] == [
         ("iid", "all", "daqp_lean_hot"), ("iid", "all", "daqp_lean_cold"),
-        ("iid", "all", "daqp_hot"), ("closed_loop_switch", "all", "daqp_lean_hot"),
+        ("iid", "all", "daqp_hot"), ("iid", "hard", "daqp_lean_hot"),
     ]  # fmt: skip
-    assert set(written["segment"]) == {"all", "switch", "track"}
+    assert {"all", "hard", "switch", "track"} <= set(written["segment"])
+    for protocol, segment in {(p, s) for p, s, _ in keys}:  # every method on every segment
+        assert {m for p, s, m in keys if (p, s) == (protocol, segment)} == set(settings.methods)
+    assert written["median_iterations"].notna().all()
     assert (written["certified"] == 1.0).all() and (written["max_dz"] < 1e-6).all()
     assert (written["p99_us"] >= written["median_us"]).all() and len(table) == len(written)
     run = json.loads((tmp_path / "results" / "step_run" / "run.json").read_text())
@@ -255,3 +259,29 @@ def test_tmpc_step_methods_are_checked_and_report_their_candidates(use_previous:
         assert row["share_previous"] > 0.5
     else:
         assert (row["share_predicted"], row["share_previous"]) == (1.0, 0.0)
+
+
+def test_hard_steps_are_those_the_shifted_previous_set_does_not_answer() -> None:
+    robot = toy_robot.load()
+    stream = switch_stream(robot, 30, 0.5, seed=1)
+    hard = stream.hard(robot.qp)
+    sets = stream.active_sets(robot.qp)
+    shift = shift_map(robot.qp.rows)
+    assert hard[0] and hard.dtype == bool
+    for i in range(1, len(stream)):
+        assert hard[i] == (stream.starts()[i] or not np.array_equal(sets[i], sets[i - 1][shift]))
+    assert hard[stream.segment == "switch"].any() and not hard.all()
+
+
+def test_summarise_gives_flag_segments_on_the_same_steps_for_every_method() -> None:
+    calls = pd.DataFrame({
+        "method": ["a", "b"] * 4, "instance": [0, 0, 1, 1, 2, 2, 3, 3], "segment": ["all"] * 8,
+        "us": [1.0, 2.0, 9.0, 3.0, 1.0, 2.0, 1.0, 2.0], "certified": [True] * 8, "dz": [0.0] * 8,
+        "candidate": ["a", "b"] * 4, "iterations": [0, 4, 3, 5, 0, 4, 0, 4],
+        "hard": [False, False, True, True, False, False, False, False],
+        "start": [True, True, False, False, False, False, False, False],
+    })  # fmt: skip
+    table = summarise(calls, "toy", "closed_loop").set_index(["segment", "method"])
+    assert table.loc[("hard", "a"), "median_us"] == 9.0 and table.loc[("hard", "b"), "n"] == 1
+    assert table.loc[("start", "a"), "median_us"] == 1.0
+    assert table.loc[("all", "b"), "max_iterations"] == 5.0

@@ -19,16 +19,21 @@ Methods (:data:`METHODS`; the baselines are in :mod:`tmpc.experiments.lean_basel
 ``tmpc_step``
     :class:`tmpc.control.step.StepController` from the stream's model folder
     (``<model_dir>/<protocol>/<robot>``): the previous step's shifted working set,
-    then the transformer's, then DAQP hot, each certified before it is used.
+    then the transformer's, each certified before it is used, then the dual active-set
+    method warm-started from them (DAQP only for numerical trouble).
 ``tmpc_step_transformer_only``
     the same without the previous-step candidate (``use_previous=False``).
 
 ``results/step.csv`` has one row per robot × protocol × segment × method
 (:data:`COLUMNS`): the median, p99 and mean over all timed calls (``n × repeats``),
 the fraction of certified answers, the largest ``|z − z*| / max(1, |z*|)``, and for
-tmpc the share answered by each candidate (``share_<candidate>``). Segment ``all``
-is the whole stream; a switch stream also has ``switch`` (the first step after
-each reference change) and ``track`` rows.
+tmpc the share answered by each candidate (``share_<candidate>``), and the median
+and largest iterations (DAQP's; tmpc's active-set iterations, 0 when a candidate
+set was right). Segments, each with every method's row on the same steps: ``all``
+(the whole stream); ``hard`` (the steps whose optimal active set is not the previous
+step's shifted by one stage, :meth:`~tmpc.experiments.streams.Stream.hard`);
+``start`` (the first step of each episode, on closed-loop streams); on switch streams
+``switch`` (the first step after each reference change) and ``track``.
 """
 
 from __future__ import annotations
@@ -47,6 +52,13 @@ from tmpc.errors import ConfigError, TmpcError
 from tmpc.experiments.bench_settings import RobotBenchSettings
 from tmpc.experiments.clock import Timed, round_robin, single_thread
 from tmpc.experiments.lean_baselines import Checked
+from tmpc.experiments.step_table import (
+    CANDIDATES,
+    COLUMNS,
+    FLAG_SEGMENTS,
+    format_step_table,
+    summarise,
+)
 from tmpc.experiments.streams import STREAMS, Stream
 
 __all__ = [
@@ -64,14 +76,6 @@ __all__ = [
 METHODS = (
     "daqp_lean_hot", "daqp_lean_cold", "daqp_hot", "qpoases_hot", "tinympc", "tmpc_step",
     "tmpc_step_transformer_only",
-)  # fmt: skip
-#: Candidates of :class:`tmpc.control.step.StepController`, in the order it tries them
-#: (``share_<candidate>`` columns; an ``error`` share counts steps that raised).
-CANDIDATES = ("previous", "predicted", "fallback")
-#: Columns of ``step.csv`` before the ``share_<candidate>`` columns.
-COLUMNS = (
-    "robot", "protocol", "segment", "method", "n", "calls", "median_us", "p99_us", "mean_us",
-    "certified", "max_dz", "median_iterations",
 )  # fmt: skip
 
 
@@ -199,20 +203,23 @@ def _tmpc_method(name: str, controller: Any) -> Method:
     from tmpc.experiments.lean_baselines import relative_dz
     from tmpc.qp.certificate import PROFILES, certify
 
-    def keep(answer: Any) -> tuple[Any, Any, str]:
+    def keep(answer: Any) -> tuple[Any, Any, str, int]:
         result = controller.last_result()
-        return result.z, result.y, result.candidate.name.lower()
+        return result.z, result.y, result.candidate.name.lower(), result.rounds
 
     def check(theta: Any, kept: Any, z_star: Any) -> Checked:
-        z, y, candidate = kept
+        z, y, candidate, rounds = kept
         certificate = certify(controller.qp.instantiate(theta), z, y, PROFILES["default"])
-        return Checked(certificate.optimal, relative_dz(z, z_star), candidate)
+        return Checked(certificate.optimal, relative_dz(z, z_star), candidate, rounds)
 
     return Method(name, controller.step, check, keep, controller.reset)
 
 
-def time_stream(stream: Stream, methods: list[Method], settings: StepSettings) -> pd.DataFrame:
-    """Every method on every θ of ``stream``, round-robin; one row per timed call."""
+def time_stream(
+    stream: Stream, methods: list[Method], settings: StepSettings, hard: Any = None
+) -> pd.DataFrame:
+    """Every method on every θ of ``stream``, round-robin; one row per timed call, with the
+    step's flags (``hard``: :meth:`Stream.hard`, when given; ``start``)."""
     thetas, starts = stream.rows(), stream.starts()
     calls = {m.name: _indexed(m.solve, thetas, m.reset, starts) for m in methods}
     after = {m.name: _kept(m.keep) for m in methods if m.keep is not None}
@@ -221,7 +228,12 @@ def time_stream(stream: Stream, methods: list[Method], settings: StepSettings) -
     rows = []
     for method in methods:
         rows += _call_rows(stream, method, timed[method.name])
-    return pd.DataFrame(rows)
+    frame = pd.DataFrame(rows)
+    if stream.start is not None:  # closed-loop streams: their episodes' first steps
+        frame["start"] = stream.starts()[frame["instance"].to_numpy()]
+    if hard is not None:
+        frame["hard"] = np.asarray(hard, dtype=bool)[frame["instance"].to_numpy()]
+    return frame
 
 
 def _indexed(
@@ -270,36 +282,6 @@ def _quiet_stdout(active: bool) -> AbstractContextManager[None]:
     return silenced() if active else nullcontext()
 
 
-def summarise(calls: pd.DataFrame, robot: str, protocol: str) -> pd.DataFrame:
-    """``step.csv`` rows of one stream: per segment and method, over every timed call."""
-    rows = []
-    segments = ["all", *sorted(set(calls["segment"]) - {"all"})]
-    for segment in segments:
-        part = calls if segment == "all" else calls[calls["segment"] == segment]
-        for method, frame in part.groupby("method", sort=False):
-            us = frame["us"].to_numpy()
-            row: dict[str, Any] = {
-                "robot": robot, "protocol": protocol, "segment": segment, "method": method,
-                "n": int(frame["instance"].nunique()), "calls": len(frame),
-                "median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99)),
-                "mean_us": float(us.mean()), "certified": float(frame["certified"].mean()),
-                "max_dz": float(frame["dz"].max()),
-                "median_iterations": _median_known(frame["iterations"]),
-            }  # fmt: skip
-            if str(method).startswith("tmpc"):
-                shares = frame["candidate"].value_counts(normalize=True)
-                names = [*CANDIDATES, *sorted(set(shares.index) - set(CANDIDATES))]
-                row.update({f"share_{name}": float(shares.get(name, 0.0)) for name in names})
-            rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def _median_known(iterations: pd.Series) -> float:
-    """The median of the known iteration counts (``-1``: unknown); NaN when none is known."""
-    known = iterations[iterations >= 0]
-    return float(known.median()) if len(known) else float("nan")
-
-
 def _robot(model_path: Path) -> Any:
     """The robot the models in ``model_path`` were trained for (as ``tmpc bench sweep``)."""
     from tmpc.learn.checkpoint import read_model_json
@@ -324,10 +306,11 @@ def bench_stream(settings: StepSettings, robot_name: str, kind: str, notes: list
         stream = dataset_stream(settings.data_dir, robot_name, kind, n, settings.split_seed)
     methods = baseline_methods(robot, settings.methods)
     methods += tmpc_methods(model_path, settings.methods)
+    hard = stream.hard(robot.qp)
     wanted = "tinympc" in settings.methods and robot_name == "crazyflie"
     if wanted and not any(m.name == "tinympc" for m in methods):
         notes.append("skipped tinympc: `import tinympc` fails (pip install tinympc)")
-    calls = time_stream(stream, methods, settings)
+    calls = time_stream(stream, methods, settings, hard)
     return summarise(calls, robot_name, kind)
 
 
@@ -347,7 +330,7 @@ def run_step(settings: StepSettings) -> pd.DataFrame:
     if not frames:
         raise ConfigError(f"no stream to measure for robots {list(settings.robots)}: {notes}")
     table = pd.concat(frames, ignore_index=True)
-    segments = ["all", *sorted(set(table["segment"]) - {"all"})]
+    segments = ["all", *FLAG_SEGMENTS, *sorted(set(table["segment"]) - {"all", *FLAG_SEGMENTS})]
     orders = {
         "robot": settings.robots, "protocol": settings.protocols, "segment": segments,
         "method": METHODS,
@@ -366,18 +349,6 @@ def run_step(settings: StepSettings) -> pd.DataFrame:
     for note in notes:
         print(note)
     return table
-
-
-def format_step_table(table: pd.DataFrame) -> str:
-    """The ``all`` rows as text: median / p99 µs, certified fraction and max dz per method."""
-    rows = table[table["segment"] == "all"]
-    lines = [f"{'robot':>10} {'protocol':>18} {'method':>27} {'median':>9} {'p99':>9} cert  max_dz"]
-    for _, r in rows.iterrows():
-        lines.append(
-            f"{r['robot']:>10} {r['protocol']:>18} {r['method']:>27} {r['median_us']:9.1f} "
-            f"{r['p99_us']:9.1f} {r['certified']:4.2f}  {r['max_dz']:.1e}"
-        )
-    return "\n".join(lines)
 
 
 def run(settings: StepSettings) -> int:

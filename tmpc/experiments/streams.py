@@ -20,7 +20,10 @@ step. Three kinds (:data:`STREAMS`):
     ``switch`` (its predecessor tracked another target), the others ``track``.
     Robots without a reference in θ (Atlas) have no such stream.
 
-The streams of the first two kinds label every step ``all``.
+The streams of the first two kinds label every step ``all``. Besides the labels,
+:meth:`Stream.hard` marks the steps whose optimal active set is not the previous
+step's shifted by one stage (and the episode starts, where a controller has no
+previous set): the steps a controller's deadline sees.
 """
 
 from __future__ import annotations
@@ -32,12 +35,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tmpc.errors import ConfigError, SolverFailedError
+from tmpc.qp.parametric import ParametricQP
+from tmpc.qp.range_space_data import shift_map
 from tmpc.robots.base import Robot
 
 __all__ = ["STREAMS", "Stream", "dataset_stream", "has_reference", "switch_stream"]
 
 FloatArray = NDArray[np.float64]
 
+#: A row is active at z* when its slack is at most this times ``max(1, |h_i|)`` (z* is a
+#: certified vertex: its active rows hold to rounding, the others by far more).
+ACTIVE_SLACK = 1e-7
 #: Stream kinds, and the protocol of the data and models each one uses.
 STREAMS = {"closed_loop": "closed_loop", "iid": "iid", "closed_loop_switch": "closed_loop"}
 
@@ -80,6 +88,23 @@ class Stream:
 
     def __len__(self) -> int:
         return int(self.thetas.shape[0])
+
+    def active_sets(self, qp: ParametricQP) -> NDArray[np.bool_]:
+        """``(k, m)`` the optimal active set of each step: rows of ``qp`` at θ whose slack
+        at z* is at most :data:`ACTIVE_SLACK` (relative to ``max(1, |h_i|)``)."""
+        sets = np.zeros((len(self), qp.m), dtype=bool)
+        for i, (theta, z) in enumerate(zip(self.thetas, self.z_star, strict=True)):
+            h = qp.h0 + qp.h_theta @ theta
+            sets[i] = h - qp.G @ z <= ACTIVE_SLACK * np.maximum(1.0, np.abs(h))
+        return sets
+
+    def hard(self, qp: ParametricQP) -> NDArray[np.bool_]:
+        """``(k,)`` True where the optimal active set is not the previous step's shifted by
+        one stage (:func:`~tmpc.qp.range_space_data.shift_map`), and at episode starts."""
+        sets = self.active_sets(qp)
+        hard = self.starts().copy()
+        hard[1:] |= np.any(sets[1:] != sets[:-1][:, shift_map(qp.rows)], axis=1)
+        return hard
 
     def rows(self) -> list[FloatArray]:
         """The θ as a list of contiguous ``(d,)`` arrays (indexing costs no view per call)."""

@@ -47,8 +47,9 @@ TERMS: tuple[tuple[str, str], ...] = (
      "time of one MPC step of a lean hot-started DAQP loop — a persistent `daqp.Model`, θ → "
      "(f, bounds) as precomputed affine maps, update + solve from the previous step's "
      "workspace — divided by that of `tmpc.StepController.step` (the previous step's shifted "
-     "active set, then the transformer's, each certified, then hot DAQP); the median and "
-     "the 99th percentile over the stream's steps."),
+     "active set, then the transformer's, each certified, then a dual active-set method "
+     "warm-started from them; DAQP only for numerical trouble); the median and the 99th "
+     "percentile over the stream's steps."),
     ("analytic (`kkt`, `kkt_hot`)", "the reduced QP solved in closed form from the predicted "
      "active set (the paper's Lemma 2); `kkt_hot` falls back to the hot full solve when the "
      "guess is rejected."),
@@ -216,7 +217,8 @@ def _step_sentence(ctx: ReportContext) -> str:
 
     text = (
         f"Beyond the paper, tmpc's certified step (`tmpc.StepController`: the previous step's "
-        f"shifted active set, then the transformer's, each certified, then hot DAQP) is "
+        f"shifted active set, then the transformer's, each certified, then a dual active-set "
+        f"method warm-started from them) is "
         f"{speeds(medians)} as fast at the median as a lean hot-started DAQP loop along "
         f"closed-loop trajectories ({_robots(medians)})"
     )

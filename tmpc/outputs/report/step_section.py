@@ -30,10 +30,17 @@ ACCOUNTING_MODULES = ("tmpc.outputs.report.ceiling", "tmpc.outputs.report.accoun
 STEP_PAIR = ("tmpc_step", "daqp_lean_hot")
 #: Columns of ``step.csv`` the table shows, with their headings.
 STEP_COLUMNS = {
-    "protocol": "protocol", "robot": "robot", "method": "method", "n": "steps",
-    "median_us": "median [µs]", "p99_us": "p99 [µs]", "certified": "certified",
-    "max_dz": "max Δz",
+    "protocol": "protocol", "robot": "robot", "segment": "steps of", "method": "method",
+    "n": "steps", "median_us": "median [µs]", "p99_us": "p99 [µs]",
+    "median_iterations": "median iterations", "certified": "certified", "max_dz": "max Δz",
 }  # fmt: skip
+#: Segments of ``step.csv`` the report compares apart, with what they are.
+STEP_SEGMENTS = {
+    "hard": "the steps whose optimal active set is not the previous step's shifted by one "
+    "stage (episode starts included)",
+    "start": "the first step of each episode",
+    "switch": "the first step after a reference switch",
+}
 
 
 def accounting_lines(ctx: ReportContext) -> list[str]:
@@ -66,11 +73,11 @@ def _cell(column: str, value: object) -> str:
     return str(value)
 
 
-def step_speedups(block: pd.DataFrame) -> tuple[float, float] | None:
-    """``daqp_lean_hot`` ÷ ``tmpc_step`` of one robot and protocol: (median, p99), over all
-    the stream's steps (segment ``all``); ``None`` when either method is missing."""
+def step_speedups(block: pd.DataFrame, segment: str = "all") -> tuple[float, float] | None:
+    """``daqp_lean_hot`` ÷ ``tmpc_step`` of one robot and protocol: (median, p99), over the
+    stream's steps in ``segment``; ``None`` when either method is missing."""
     if "segment" in block.columns:
-        block = block[block["segment"] == "all"]
+        block = block[block["segment"] == segment]
     ours, reference = (block[block["method"] == m] for m in STEP_PAIR)
     if ours.empty or reference.empty:
         return None
@@ -98,7 +105,32 @@ def _comparison(ctx: ReportContext, frame: pd.DataFrame, protocols: list[str]) -
         f"at the p99; below 1×: slower): {'; '.join(cells)}. `{ours}` has the lower median in "
         f"{faster} of {len(cells)} robot × protocol pairs.",
         "",
+        *_segment_comparison(ctx, frame, protocols),
     ]
+
+
+def _segment_comparison(ctx: ReportContext, frame: pd.DataFrame, protocols: list[str]) -> list[str]:
+    """One sentence per segment of :data:`STEP_SEGMENTS` present: the median speedup of
+    ``tmpc_step`` over ``daqp_lean_hot`` on the same steps, per robot and protocol."""
+    if "segment" not in frame.columns:
+        return []
+    lines = []
+    for segment, meaning in STEP_SEGMENTS.items():
+        cells, faster = [], 0
+        for protocol in protocols:
+            block = frame[frame["protocol"] == protocol]
+            for robot in ordered(block["robot"], ROBOTS):
+                pair = step_speedups(block[block["robot"] == robot], segment)
+                if pair is not None:
+                    cells.append(f"{robot} {ctx.name(protocol)} {times(pair[0])}")
+                    faster += pair[0] >= 1
+        if cells:
+            lines += [
+                f"On {meaning} (segment `{segment}`), at the median: {'; '.join(cells)} "
+                f"(at least as fast in {faster} of {len(cells)}).",
+                "",
+            ]
+    return lines
 
 
 def step_section(ctx: ReportContext) -> list[str]:
