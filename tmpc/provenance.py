@@ -50,6 +50,7 @@ PACKAGES = (
     "scikit-learn",
     "pandas",
     "casadi",
+    "tinympc",
 )
 
 
