@@ -42,7 +42,8 @@ def _header(report: str) -> str:
 def test_installed_versions_equal_to_the_recorded_ones_say_so(folders: Path) -> None:
     header = _header(_build(folders, _recorded(folders)))
     assert f"**Package versions.** {EQUAL}" in header
-    assert "(16 packages in 3 `run.json` files)" in header  # sweep, closed_loop, nmpc
+    count = len(_recorded(folders))
+    assert f"({count} packages in 3 `run.json` files)" in header  # sweep, closed_loop, nmpc
     assert "differ" not in header and INSTALL_LOCKED not in header
 
 
@@ -57,7 +58,10 @@ def test_installed_versions_that_differ_are_listed_with_the_lock(
     installed = {**recorded, "numpy": "0.0.1", "torch": "missing"}
     header = _header(_build(root, installed))
     assert EQUAL not in header
-    assert "The installed versions of 3 of the 16 packages differ from those recorded" in header
+    count = len(recorded)
+    assert (
+        f"The installed versions of 3 of the {count} packages differ from those recorded" in header
+    )
     assert "may not reproduce exactly" in header and f"`{INSTALL_LOCKED}`" in header
     assert "constraints.txt" in header
     numpy = table_row(header, "`numpy`")
