@@ -7,7 +7,8 @@
 * :mod:`~tmpc.control.loop` — :class:`TransformerMPC`: predict → reduce → solve → verify →
   repair → full;
 * :mod:`~tmpc.control.step` — :class:`StepController`: the lean certified step
-  ``u0, candidate = step(θ)`` (previous set shifted → prediction → DAQP hot, one compiled call);
+  ``u0, candidate = step(θ)`` (previous set shifted → prediction → dual active-set method, one
+  compiled call; DAQP only for numerical trouble);
 * :mod:`~tmpc.control.daqp_hot` — :class:`HotDaqp`, the step's DAQP fallback;
 * :mod:`~tmpc.control.plant_commands` — what a control loop calls on both controllers:
   ``command(θ)`` (the absolute input), ``controller(θ)`` (z*, for ``robot.simulate``), ``reset``.

@@ -57,8 +57,7 @@ class DualActiveSet {
             if (++iterations > max_iterations) return kIterationCap;
             const int p = entering;
             const double Spp = S_[static_cast<size_t>(p) * m_ + p];
-            direction(p);
-            const double schur = Spp - dot(l_.data(), l_.data(), k_);
+            const double schur = pivot_of(p);
             const bool dependent = !(schur > pivot_ * Spp);
             const double full = dependent ? kInf : -slack_[p] / schur;
             int block = -1;
@@ -136,10 +135,8 @@ class DualActiveSet {
         for (int i = 0; i < m_; ++i) given += start[i] != 0;
         for (int i = 0; i < m_ && k_ < n_; ++i) {
             if (!start[i]) continue;
-            direction(i);
-            const double Sii = row(i)[i];
-            const double schur = Sii - dot(l_.data(), l_.data(), k_);
-            if (schur > pivot_ * Sii) append(i, schur);  // a dependent row is left out
+            const double schur = pivot_of(i);
+            if (schur > pivot_ * row(i)[i]) append(i, schur);  // a dependent row is left out
         }
         for (int pass = 0; pass <= n_; ++pass) {
             solve_multipliers();
@@ -180,10 +177,14 @@ class DualActiveSet {
         for (int a = 0; a < count; ++a) {
             const int i = index_[a];
             in_[i] = 0;
-            direction(i);
-            const double Sii = row(i)[i];
-            append(i, Sii - dot(l_.data(), l_.data(), k_));  // a subset stays independent
+            append(i, pivot_of(i));  // a subset of independent rows stays independent
         }
+    }
+
+    // The squared Cholesky pivot row i would add to L (direction(i) computed on the way).
+    double pivot_of(int i) {
+        direction(i);
+        return row(i)[i] - dot(l_.data(), l_.data(), k_);
     }
 
     // l = L⁻¹ S_W,p and v = L⁻ᵀ l = S_WW⁻¹ S_W,p (the change of λ_W per unit of λ_p is -v).

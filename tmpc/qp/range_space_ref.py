@@ -148,10 +148,7 @@ class RangeSpaceReference:
             z, y = solved
             certificate = self._certify(z, y)
             if certificate.optimal:
-                self.z[:], self.y[:], self.slack[:] = z, y, certificate.slack
-                self.active[:] = working
-                self.has_previous, self.candidate, self.rounds = True, candidate, round_
-                return round_
+                return self._accept(z, y, certificate, working, candidate, round_)
             if round_ == rounds:
                 self.failure = _UNCERTIFIED
                 return self.failure
@@ -187,17 +184,24 @@ class RangeSpaceReference:
             for _ in range(3):  # certify; else refine λ_W on S_WW (as the compiled kernel)
                 certificate = self._certify(z, y)
                 if certificate.optimal:
-                    self.z[:], self.y[:], self.slack[:] = z, y, certificate.slack
-                    self.active[:] = answer.working
-                    self.has_previous, self.rounds = True, total
-                    self.candidate = candidate if total == 0 else _ACTIVE_SET
-                    return total
+                    label = candidate if total == 0 else _ACTIVE_SET
+                    return self._accept(z, y, certificate, answer.working, label, total)
                 step = np.linalg.solve(data.S[np.ix_(rows, rows)], qp.G[rows] @ z - qp.h[rows])
                 y[rows] += step
                 z = z - data.gain[rows].T @ step
             start = answer.working
         self.failure = _UNCERTIFIED
         return self.failure
+
+    def _accept(
+        self, z: FloatArray, y: FloatArray, certificate: Certificate, working: BoolArray,
+        candidate: int, rounds: int,
+    ) -> int:  # fmt: skip
+        """Keep a certified answer (the next step shifts ``working``): ``rounds``."""
+        self.z[:], self.y[:], self.slack[:] = z, y, certificate.slack
+        self.active[:] = working
+        self.has_previous, self.candidate, self.rounds = True, candidate, rounds
+        return rounds
 
     def _solve(self, working: BoolArray) -> tuple[FloatArray, FloatArray] | None:
         """``(z, y)`` on ``working`` by the range-space equations, or ``None`` (dependent)."""

@@ -13,6 +13,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -190,6 +191,20 @@ class Robot(ABC):
             raise ConfigError(f"{self.name}: the robot documents no inputs (input_signals)")
         return len(signals)
 
+    @cached_property
+    def _input_limits(
+        self,
+    ) -> tuple[tuple[Signal, ...], FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`input_signals`, their limits, and the limits widened by the tolerance
+        (computed once: :meth:`check_input` runs at every simulated step)."""
+        signals = self.input_signals()
+        lower = np.array([s.lower for s in signals], dtype=float)
+        upper = np.array([s.upper for s in signals], dtype=float)
+        with np.errstate(invalid="ignore"):  # inf limits: inf slack, never outside
+            below_by = lower - INPUT_LIMIT_TOLERANCE * np.maximum(1.0, np.abs(lower))
+            above_by = upper + INPUT_LIMIT_TOLERANCE * np.maximum(1.0, np.abs(upper))
+        return signals, lower, upper, below_by, above_by
+
     def check_input(self, u: ArrayLike) -> FloatArray:
         """``u`` as the ``(nu,)`` float input :meth:`step` applies, or a tmpc error.
 
@@ -199,11 +214,11 @@ class Robot(ABC):
         :data:`INPUT_LIMIT_TOLERANCE`; an entry within that tolerance is clipped to
         the limit.
         """
-        signals = self.input_signals()
         values = np.asarray(u, dtype=float)
+        if not np.all(np.isfinite(values)):
+            raise InvalidParameterError(f"{self.name}: the input {values} has NaN/inf entries")
+        signals, lower, upper, below_by, above_by = self._input_limits
         if not signals:  # a robot that documents no inputs: only finiteness is checked
-            if not np.all(np.isfinite(values)):
-                raise InvalidParameterError(f"{self.name}: the input {values} has NaN/inf entries")
             return values
         if values.shape != (len(signals),):
             raise InvalidParameterError(
@@ -211,14 +226,7 @@ class Robot(ABC):
                 f"({', '.join(s.name for s in signals)}); in closed loop apply "
                 "controller.command(θ), the absolute command"
             )
-        if not np.all(np.isfinite(values)):
-            raise InvalidParameterError(f"{self.name}: the input {values} has NaN/inf entries")
-        lower = np.array([s.lower for s in signals])
-        upper = np.array([s.upper for s in signals])
-        with np.errstate(invalid="ignore"):  # inf limits: inf slack, never outside
-            below = values < lower - INPUT_LIMIT_TOLERANCE * np.maximum(1.0, np.abs(lower))
-            above = values > upper + INPUT_LIMIT_TOLERANCE * np.maximum(1.0, np.abs(upper))
-        outside = below | above
+        outside = (values < below_by) | (values > above_by)
         if np.any(outside):
             i = int(np.flatnonzero(outside)[0])
             signal = signals[i]
